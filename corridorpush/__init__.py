@@ -1,0 +1,29 @@
+"""corridorpush: collision-free box pushing for the Unitree Go2 inside safe corridors.
+
+    import corridorpush as cp
+    sim = cp.Sim(cp.SimConfig(), num_envs=16, device="cpu")
+    obs = sim.reset()
+    out = sim.step(actions)   # (16, 12) float32 torch tensor on the sim's device
+"""
+
+from __future__ import annotations
+
+from .config import (COST_NAMES, PRESETS, REWARD_NAMES, CorridorConfig, CostConfig,
+                     ObservationConfig, RandomizationConfig, RewardConfig, SimConfig,
+                     TerrainConfig, TrainConfig, preset)
+from .env import Observation, StepResult, VecEnv
+
+__version__ = "0.1.0"
+
+__all__ = ["Sim", "SimConfig", "TrainConfig", "ObservationConfig", "RewardConfig", "CostConfig",
+           "RandomizationConfig", "CorridorConfig", "TerrainConfig", "PRESETS", "preset",
+           "REWARD_NAMES", "COST_NAMES", "Observation", "StepResult", "VecEnv"]
+
+
+def __getattr__(name):
+    # Sim imports warp and newton: load it on first use so `import corridorpush` stays light
+    if name == "Sim":
+        from .sim import Sim
+
+        return Sim
+    raise AttributeError(f"module 'corridorpush' has no attribute {name!r}")

@@ -1,0 +1,69 @@
+"""The environment contract between a simulator and the learner (shapes stated once, here).
+
+Every tensor is a torch tensor on ``env.device``. The :class:`~corridorpush.Sim` returns views of
+its Warp buffers that are *reused* from step to step: copy what you keep.
+
+=====================  ==========================  =============================================
+name                   shape                       meaning
+=====================  ==========================  =============================================
+``obs.actor``          (num_envs, num_actor_obs)   actor history, time-major, oldest frame first
+``obs.critic``         (num_envs, num_critic_obs)  privileged critic input (no noise)
+actions                (num_envs, num_actions)     float32, finite
+``reward``             (num_envs,)                 weighted reward sum of this step
+``cost``               (num_envs, num_costs)       scaled cost of each constraint this step
+``done``               (num_envs,) bool            episode ended (termination or time-out); the
+                                                   env was reset inside ``step`` and ``obs`` is
+                                                   the new episode's first observation
+``time_out``           (num_envs,) bool            subset of ``done`` ended by the time limit:
+                                                   the learner bootstraps values there
+``info``               dict                        ``"episode"``: {term name: mean episode sum
+                                                   over envs done this step} (floats as tensors),
+                                                   ``"terms"``: {name: (num_envs,) this step}
+=====================  ==========================  =============================================
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Protocol, runtime_checkable
+
+import torch
+
+
+@dataclass
+class Observation:
+    actor: torch.Tensor
+    critic: torch.Tensor
+
+
+@dataclass
+class StepResult:
+    obs: Observation
+    reward: torch.Tensor
+    cost: torch.Tensor
+    done: torch.Tensor
+    time_out: torch.Tensor
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+@runtime_checkable
+class VecEnv(Protocol):
+    """What the learner needs from an environment (``Sim`` and the toy tasks implement it)."""
+
+    num_envs: int
+    num_actions: int
+    num_actor_obs: int
+    num_critic_obs: int
+    cost_names: tuple[str, ...]
+    max_episode_length: int
+    device: torch.device
+
+    def reset(self) -> Observation: ...
+
+    def step(self, actions: torch.Tensor) -> StepResult: ...
+
+    def state_dict(self) -> dict[str, Any]:
+        """Curriculum and RNG state, saved with checkpoints."""
+        ...
+
+    def load_state_dict(self, state: dict[str, Any]) -> None: ...
