@@ -8,6 +8,15 @@
 
 from __future__ import annotations
 
+import os as _os
+
+# Source checkout without `pip install`: the folders kernels/ and robots/ at the repository root are
+# the subpackages corridorpush.kernels and corridorpush.robots (pyproject maps them when installed).
+_root = _os.path.dirname(_os.path.dirname(_os.path.abspath(__file__)))
+if not _os.path.isdir(_os.path.join(_os.path.dirname(__file__), "kernels")) and \
+        _os.path.isfile(_os.path.join(_root, "kernels", "__init__.py")) and _root not in __path__:
+    __path__.append(_root)
+
 from .config import (COST_NAMES, PRESETS, REWARD_NAMES, CorridorConfig, CostConfig,
                      ObservationConfig, RandomizationConfig, RewardConfig, SimConfig,
                      TerrainConfig, TrainConfig, preset)

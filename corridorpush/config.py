@@ -356,6 +356,9 @@ class SimConfig:
     """Physics is taken as diverged (env reset, counted) above this base speed [m/s]."""
     solver_iterations: int = 10
     solver_ls_iterations: int = 10
+    quiet_solver: bool = False
+    """Turn off MuJoCo Warp's per-world "iterations limit reached" prints (a compile-time switch
+    of its kernels: changing it recompiles the solver)."""
     solver_cone: str = "pyramidal"
     """MuJoCo friction cone, ``pyramidal`` or ``elliptic``."""
     solver_impratio: float = 1.0

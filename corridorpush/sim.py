@@ -40,6 +40,18 @@ def _resolve_device(device) -> wp.context.Device:
         raise ValueError(f"device = {device!r} is not available; allowed: {avail}") from exc
 
 
+def _quiet_solver(solver) -> None:
+    """MuJoCo Warp prints a line per world when the solver or line search hits its iteration cap;
+    with thousands of worlds that floods the log (the step is still valid). Turn the prints off."""
+    m = getattr(solver, "mjw_model", None)
+    opt = getattr(m, "opt", None)
+    if opt is not None and hasattr(opt, "warn_overflow"):
+        try:
+            opt.warn_overflow = 0
+        except Exception:  # noqa: BLE001  (older mujoco_warp: leave the warnings on)
+            pass
+
+
 class Sim:
     """Batched corridor-pushing simulation (implements :class:`corridorpush.env.VecEnv`).
 
@@ -102,6 +114,8 @@ class Sim:
             model, use_mujoco_contacts=False, njmax=cfg.njmax, nconmax=cfg.nconmax,
             iterations=cfg.solver_iterations, ls_iterations=cfg.solver_ls_iterations,
             cone=cfg.solver_cone, impratio=cfg.solver_impratio)
+        if cfg.quiet_solver:
+            _quiet_solver(self.solver)
         # contact sensors: forces on the sensed robot shapes; trunk/head against the ground
         names = _scene.SENSED_SHAPES
         sensed = np.stack([sc.shape_index[k] for k in names], axis=1)  # (N, 19)
@@ -113,7 +127,12 @@ class Sim:
         self._base_sensor = newton.sensors.SensorContact(
             model, sensing_shapes=sorted(sensed[:, :3].ravel().tolist()),
             counterpart_shapes=ground, measure_total=False, request_contact_attributes=False)
-        kinds = self._sensor.solver_observable_kinds | self._base_sensor.solver_observable_kinds
+        robot_shapes = sorted(s for (lo, hi) in sc.robot_shape_range for s in range(lo, hi))
+        self._box_sensor = newton.sensors.SensorContact(
+            model, sensing_shapes=sorted(sc.box_shape.tolist()), counterpart_shapes=robot_shapes,
+            measure_total=False, request_contact_attributes=False)
+        kinds = (self._sensor.solver_observable_kinds | self._base_sensor.solver_observable_kinds
+                 | self._box_sensor.solver_observable_kinds)
         self._observables = self.solver.observables(kinds=kinds, contacts=self.contacts)
         row_of = {s: r for r, s in enumerate(self._sensor.sensing_indices)}
         rows = np.vectorize(row_of.__getitem__)(sensed).astype(np.int32)
@@ -163,6 +182,7 @@ class Sim:
         self._art_mask = wp.zeros(2 * n, dtype=wp.bool)
         self._world_mask = wp.zeros(n + 1, dtype=wp.bool)
         self._obstacle_contact = wp.zeros(n, dtype=wp.float32)
+        self._robot_box_force = wp.zeros(n, dtype=wp.float32)
         # task layer and statistics
         self.task = TaskLayer(cfg, n, dev, self.seed)
         self.stats = _stats.EpisodeStats(n, len(REWARD_NAMES), len(COST_NAMES), dev)
@@ -182,6 +202,7 @@ class Sim:
             "terms": terms,
             "episode": self.stats.episode_views(REWARD_NAMES, COST_NAMES),
             "obstacle_contact": wp.to_torch(self._obstacle_contact),
+            "robot_box_force": wp.to_torch(self._robot_box_force),
             "fall": wp.to_torch(self._fall_b),
             "diverged": wp.to_torch(t.diverged),
             "num_diverged": wp.to_torch(self.stats.diverged_total),
@@ -328,6 +349,9 @@ class Sim:
         a = self.arrays
         self._sensor.update(self._s0, self.contacts, observables=self._observables)
         self._base_sensor.update(self._s0, self.contacts, observables=self._observables)
+        self._box_sensor.update(self._s0, self.contacts, observables=self._observables)
+        wp.launch(_stats.sum_rows_norm, dim=self.num_envs,
+                  inputs=[self._box_sensor.force_matrix], outputs=[self._robot_box_force])
         wp.launch(gather.gather_state, dim=self.num_envs,
                   inputs=[_scene.BODIES_PER_WORLD, _scene.COORDS_PER_WORLD,
                           _scene.DOFS_PER_WORLD, _scene.BOX_BODY, self._body_com,

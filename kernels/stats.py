@@ -90,6 +90,21 @@ def zero_masked_rows(
         c_out[e, j] = 0.0
 
 
+@wp.kernel
+def sum_rows_norm(
+    # Data in:
+    forces: wp.array2d(dtype=wp.vec3),
+    # Data out:
+    norm_out: wp.array(dtype=wp.float32),
+):
+    """|sum_j forces[e, j]| per row: the robot-box contact force of each env [N]."""
+    e = wp.tid()
+    f = wp.vec3(0.0, 0.0, 0.0)
+    for j in range(forces.shape[1]):
+        f = f + forces[e, j]
+    norm_out[e] = wp.length(f)
+
+
 class EpisodeStats:
     """Device accumulators for the episodes that end at each step."""
 

@@ -1,0 +1,142 @@
+"""Env-steps/s of the full corridor-pushing step vs the bare Newton physics of the same scene.
+
+    python bench/env_steps.py --device cuda:0 --envs 1024 4096 8192 --steps 200 --out bench_out
+
+For every env count it first checks that the physics is sane (robots standing on the terrain, no
+NaN, foot contacts present) and fails otherwise; then it times, in the same process and on the same
+scene:
+
+* ``full``: ``Sim.step`` with random actions in [-1, 1] (actuation, 4 physics steps, contact
+  sensors, gather, corridor geometry, rewards, costs, terminations, resets, resampling,
+  observations), captured in one graph;
+* ``physics``: only the 4 x [PD torques, collide, SolverMuJoCo step] of the same step, captured in
+  one graph, with the same random actions.
+
+env-steps/s = envs x policy steps / s. ``overhead`` = physics rate / full rate - 1 (the task layer's
+share). Each timing is repeated ``--repeats`` times; the table reports the median and the spread.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import time
+
+import torch
+import warp as wp
+
+
+def sanity(sim, steps: int = 50) -> dict:
+    """Zero actions for ``steps`` policy steps: robots must stand, no NaN, feet in contact."""
+    sim.reset()
+    a = torch.zeros(sim.num_envs, 12, device=sim.device)
+    for _ in range(steps):
+        sim.step(a)
+    wp.synchronize_device(sim.wp_device)
+    s = sim.state
+    h = (s.base_pos[:, 2] - s.terrain_height).cpu()
+    finite = bool(torch.isfinite(s.base_pos).all() and torch.isfinite(s.box_pos).all())
+    feet = (s.leg_contact[:, 2::3] > 0.5).float().mean().item()
+    standing = (h > 0.2).float().mean().item()
+    out = {"mean_base_height": float(h.mean()), "standing_share": standing,
+           "foot_contact_share": feet, "finite": finite}
+    if not finite or standing < 0.9 or feet < 0.5:
+        raise SystemExit(f"physics not sane, refusing to report a speed: {out}")
+    return out
+
+
+def time_full(sim, steps: int) -> float:
+    a = torch.empty(sim.num_envs, 12, device=sim.device)
+    a.uniform_(-1.0, 1.0)
+    sim.step(a)
+    wp.synchronize_device(sim.wp_device)
+    acts = [torch.empty_like(a).uniform_(-1.0, 1.0) for _ in range(8)]
+    t0 = time.perf_counter()
+    for i in range(steps):
+        sim.step(acts[i % 8])
+    wp.synchronize_device(sim.wp_device)
+    return sim.num_envs * steps / (time.perf_counter() - t0)
+
+
+def time_physics(sim, steps: int) -> float:
+    """Graph of the bare physics of one policy step (no task layer, no sensors, no resets)."""
+    act = wp.to_torch(sim.arrays.actions)
+    with wp.ScopedDevice(sim.wp_device):
+        sim._physics()
+        graph = None
+        if sim._use_graph:
+            with wp.ScopedCapture(device=sim.wp_device) as cap:
+                sim._physics()
+            graph = cap.graph
+        acts = [torch.empty_like(act).uniform_(-1.0, 1.0) for _ in range(8)]
+        wp.synchronize_device(sim.wp_device)
+        t0 = time.perf_counter()
+        for i in range(steps):
+            act.copy_(acts[i % 8])
+            if graph is not None:
+                wp.capture_launch(graph)
+            else:
+                sim._physics()
+        wp.synchronize_device(sim.wp_device)
+    return sim.num_envs * steps / (time.perf_counter() - t0)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--device", default="cuda:0" if wp.is_cuda_available() else "cpu")
+    p.add_argument("--envs", type=int, nargs="+", default=[1024, 4096, 8192])
+    p.add_argument("--steps", type=int, default=200)
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--terrain", default="mixed", choices=["flat", "rough", "slope", "mixed"])
+    p.add_argument("--out", default=None, help="folder for results.json and results.md")
+    args = p.parse_args(argv)
+    wp.config.quiet = True
+    import corridorpush as cp
+
+    rows = []
+    for n in args.envs:
+        cfg = cp.SimConfig()
+        cfg.terrain.kind = args.terrain
+        t0 = time.perf_counter()
+        sim = cp.Sim(cfg, num_envs=n, device=args.device, seed=0, validate_actions=False)
+        build_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        check = sanity(sim)
+        warm_s = time.perf_counter() - t0
+        full = [time_full(sim, args.steps) for _ in range(args.repeats)]
+        phys = [time_physics(sim, args.steps) for _ in range(args.repeats)]
+        row = {"envs": n, "full": statistics.median(full), "full_all": full,
+               "physics": statistics.median(phys), "physics_all": phys,
+               "overhead": statistics.median(phys) / statistics.median(full) - 1.0,
+               "build_s": build_s, "sanity_s": warm_s, **check}
+        rows.append(row)
+        print(f"envs {n:6d}  full {row['full']:12,.0f}  physics {row['physics']:12,.0f}  "
+              f"overhead {100 * row['overhead']:5.1f} %  (build {build_s:.0f} s, first steps "
+              f"{warm_s:.0f} s, height {check['mean_base_height']:.3f} m)", flush=True)
+        del sim
+    dev = wp.get_device(args.device)
+    name = dev.name if dev.is_cuda else "cpu"
+    lines = [f"Device: {name} ({args.device}), terrain {args.terrain}, {args.steps} policy steps "
+             f"x {args.repeats} repeats, random actions in [-1, 1].", "",
+             "| envs | full step (env-steps/s) | bare physics (env-steps/s) | overhead |",
+             "|---:|---:|---:|---:|"]
+    for r in rows:
+        lines.append(f"| {r['envs']} | {r['full']:,.0f} ({min(r['full_all']):,.0f}-"
+                     f"{max(r['full_all']):,.0f}) | {r['physics']:,.0f} "
+                     f"({min(r['physics_all']):,.0f}-{max(r['physics_all']):,.0f}) | "
+                     f"{100 * r['overhead']:.1f} % |")
+    print("\n".join(lines))
+    if args.out:
+        os.makedirs(args.out, exist_ok=True)
+        with open(os.path.join(args.out, "env_steps.json"), "w") as f:
+            json.dump({"device": name, "terrain": args.terrain, "rows": rows}, f, indent=1)
+        with open(os.path.join(args.out, "env_steps.md"), "w") as f:
+            f.write("\n".join(lines) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,62 @@
+"""``corridorpush`` command line: train | evaluate | play | export | sim2sim | bench.
+
+Each subcommand lives with its stage (learn/, evaluation/, deploy/); this module only dispatches.
+``python -m corridorpush <command> --help`` shows each command's options.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def _add_bench_parser(sub) -> argparse.ArgumentParser:
+    p = sub.add_parser("bench", help="env-steps/s of the full step vs bare physics "
+                                     "(bench/env_steps.py)", add_help=False)
+    p.add_argument("rest", nargs=argparse.REMAINDER)
+    return p
+
+
+def _run_bench(args) -> int:
+    from pathlib import Path
+    import runpy
+
+    script = Path(__file__).resolve().parents[1] / "bench" / "env_steps.py"
+    if not script.exists():
+        raise SystemExit("bench: bench/env_steps.py is part of the source checkout, not of the "
+                         "installed package; run it from a clone")
+    sys.argv = [str(script)] + list(args.rest)
+    runpy.run_path(str(script), run_name="__main__")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .deploy.cli import add_export_parser, add_sim2sim_parser, run_export, run_sim2sim
+    from .evaluation.cli import add_evaluate_parser, add_play_parser, run_evaluate, run_play
+    from .learn.cli import add_train_parser, run_train
+
+    parser = argparse.ArgumentParser(
+        prog="corridorpush",
+        description="Go2 box pushing inside safe corridors: train, evaluate (Table XI), play "
+                    "missions, export policies, sim-to-sim in MuJoCo, benchmark.")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for add, run in ((add_train_parser, run_train), (add_evaluate_parser, run_evaluate),
+                     (add_play_parser, run_play), (add_export_parser, run_export),
+                     (add_sim2sim_parser, run_sim2sim), (_add_bench_parser, _run_bench)):
+        add(sub).set_defaults(_run=run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        result = args._run(args)
+    except ValueError as exc:  # bad input: one clear line, exit code 2
+        print(f"corridorpush {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    return result if isinstance(result, int) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,456 @@
+"""Deployment-side actor observation in plain NumPy (no Warp, no Newton, no torch).
+
+:class:`ObservationBuilder` turns the robot's raw measurements (:class:`RawMeasurement`: IMU, joint
+encoders, UWB positions, the planner's corridor and local goal) into the exact 690-value vector the
+policy was trained on: the 69-value frame of ``config.ACTOR_TERMS`` (Table I, scaled, no noise),
+stacked over ``history_length`` frames time-major, **oldest first, newest last**, as
+``kernels/observations.py`` writes ``TaskArrays.actor_obs``.
+
+Frames
+------
+* world: the UWB frame, z up; the robot's IMU yaw must be expressed in it (``imu_yaw_offset``).
+* base: the trunk frame (x forward, y left, z up), origin at the trunk origin.
+* heading: world rotated by the base yaw only, origin at the robot base; every planar actor term
+  (object, goal, corridor) is in this frame, so the observation is invariant to the robot's yaw.
+
+The front-feet term needs forward kinematics: :class:`LegKinematics` reads the leg chains (body
+origins, hinge axes, foot sphere centre) from the robot MJCF (``robots/go2.xml``) once, or from the
+``kinematics`` entry of an exported policy contract, and evaluates them in NumPy.
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..config import ACTOR_FRAME_DIM, ACTOR_TERMS
+
+LEGS = ("FL", "FR", "RL", "RR")
+"""Leg order of the model (tree order); joint i belongs to leg i // 3."""
+
+
+# ----------------------------------------------------------------------------- quaternions (w, x, y, z)
+def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a * b of (w, x, y, z) quaternions, shape (..., 4)."""
+    aw, ax, ay, az = np.moveaxis(np.asarray(a, dtype=np.float64), -1, 0)
+    bw, bx, by, bz = np.moveaxis(np.asarray(b, dtype=np.float64), -1, 0)
+    return np.stack([aw * bw - ax * bx - ay * by - az * bz,
+                     aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw], axis=-1)
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix (3, 3) of a unit (w, x, y, z) quaternion: columns are the body axes in the
+    parent frame, so ``v_parent = R @ v_body``."""
+    w, x, y, z = np.asarray(q, dtype=np.float64)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def axis_angle_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rodrigues: R = I + sin(a) K + (1 - cos(a)) K^2 with K the cross matrix of the unit axis."""
+    x, y, z = axis
+    k = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    return np.eye(3) + math.sin(angle) * k + (1.0 - math.cos(angle)) * (k @ k)
+
+
+def heading_yaw(rot: np.ndarray) -> float:
+    """Yaw [rad] of the base x-axis projected on the ground: atan2(R[1,0], R[0,0]) (= ZYX yaw)."""
+    return math.atan2(rot[1, 0], rot[0, 0])
+
+
+# ----------------------------------------------------------------------------- leg kinematics
+def _floats(text: str | None, n: int, what: str) -> np.ndarray:
+    vals = np.array([float(t) for t in (text or "").split()], dtype=np.float64)
+    if vals.shape != (n,):
+        raise ValueError(f"{what}: expected {n} numbers, got {text!r}")
+    return vals
+
+
+class _MjcfDefaults:
+    """Attribute lookup through MJCF default classes (``class`` / ``childclass``, nested defaults)."""
+
+    def __init__(self, root: ET.Element):
+        self.parent: dict[str, str | None] = {}
+        self.attrs: dict[tuple[str, str], dict[str, str]] = {}
+        for d in root.findall("default"):
+            self._walk(d, None)
+
+    def _walk(self, d: ET.Element, parent: str | None):
+        name = d.get("class", "main")
+        self.parent[name] = parent
+        for child in d:
+            if child.tag == "default":
+                self._walk(child, name)
+            else:
+                self.attrs[(name, child.tag)] = dict(child.attrib)
+
+    def get(self, elem: ET.Element, cls: str, key: str, fallback: str | None) -> str | None:
+        if key in elem.attrib:
+            return elem.attrib[key]
+        c: str | None = elem.get("class", cls)
+        while c is not None:
+            v = self.attrs.get((c, elem.tag), {}).get(key)
+            if v is not None:
+                return v
+            c = self.parent.get(c, None if c == "main" else "main")
+        return fallback
+
+
+def _body_frame(body: ET.Element, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """(pos (3,), quat (4,) w x y z) of a body in its parent; only ``pos``/``quat`` are read."""
+    for key in ("euler", "axisangle", "xyaxes", "zaxis"):
+        if key in body.attrib:
+            raise ValueError(f"{what}: orientation given as {key!r}; LegKinematics reads only "
+                             "'quat' (write the MJCF body orientation as a quaternion)")
+    pos = _floats(body.get("pos", "0 0 0"), 3, f"{what} pos")
+    quat = _floats(body.get("quat", "1 0 0 0"), 4, f"{what} quat")
+    return pos, quat / np.linalg.norm(quat)
+
+
+@dataclass
+class LegKinematics:
+    """Forward kinematics of the four legs, base frame, origin at the trunk origin.
+
+    ``chains[leg]`` is the list of bodies from the trunk (exclusive) to the body holding the foot
+    (inclusive); each link is ``(pos (3,), quat (4,) w x y z, joint index in model order or -1,
+    hinge position (3,), hinge axis (3,))`` in its parent's frame [m]. ``foot[leg]`` is the foot
+    sphere centre in the last link's frame [m].
+    """
+
+    chains: dict[str, list[tuple[np.ndarray, np.ndarray, int, np.ndarray, np.ndarray]]]
+    foot: dict[str, np.ndarray]
+
+    def foot_positions(self, q: np.ndarray, legs: tuple[str, ...] = LEGS) -> np.ndarray:
+        """Foot sphere centres (len(legs), 3) [m] in the base frame, relative to the base origin,
+        for joint angles ``q`` (12,) [rad] in model order."""
+        q = np.asarray(q, dtype=np.float64)
+        out = np.zeros((len(legs), 3))
+        for i, leg in enumerate(legs):
+            rot, pos = np.eye(3), np.zeros(3)
+            for p, quat, j, jpos, axis in self.chains[leg]:
+                # T_parent_link = Trans(p) Rot(quat) * [Trans(jpos) Rot(axis, q_j) Trans(-jpos)]
+                pos = pos + rot @ p
+                rot = rot @ quat_to_matrix(quat)
+                if j >= 0:
+                    r_j = axis_angle_matrix(axis, q[j])
+                    pos = pos + rot @ (jpos - r_j @ jpos)
+                    rot = rot @ r_j
+            out[i] = pos + rot @ self.foot[leg]
+        return out
+
+    @classmethod
+    def from_mjcf(cls, path: str | Path, joint_names: tuple[str, ...] | list[str]) -> "LegKinematics":
+        """Read the leg chains from an MJCF file. ``joint_names`` (12,) in model order, three per
+        leg of ``LEGS``; the foot is a geom or site named ``{leg}_foot`` or ``{leg}`` in the last
+        body of the chain or below it, or a body named ``{leg}_foot``."""
+        if len(joint_names) != 12:
+            raise ValueError(f"joint_names needs 12 names (model order), got {len(joint_names)}")
+        root = ET.parse(str(path)).getroot()
+        defaults = _MjcfDefaults(root)
+        world = root.find("worldbody")
+        if world is None:
+            raise ValueError(f"{path}: no <worldbody>")
+        parent_of: dict[ET.Element, ET.Element] = {}
+        cls_of: dict[ET.Element, str] = {}
+
+        def walk(e: ET.Element, cls_name: str):
+            for c in e:
+                if c.tag == "body":
+                    parent_of[c] = e
+                    cls_of[c] = c.get("childclass", cls_name)
+                    walk(c, cls_of[c])
+        walk(world, "main")
+        joint_body = {}
+        for body in cls_of:
+            for jt in body.findall("joint"):
+                joint_body[jt.get("name")] = (body, jt)
+        chains, foot = {}, {}
+        for li, leg in enumerate(LEGS):
+            names = joint_names[3 * li:3 * li + 3]
+            missing = [n for n in names if n not in joint_body]
+            if missing:
+                raise ValueError(f"{path}: joints {missing} (model order {list(joint_names)}) "
+                                 "not found")
+            last = joint_body[names[-1]][0]
+            trunk = joint_body[names[0]][0]
+            trunk = parent_of[trunk]
+            bodies = []
+            b = last
+            while b is not trunk:
+                bodies.append(b)
+                b = parent_of.get(b)
+                if b is None or b is world:
+                    raise ValueError(f"{path}: {names[-1]} is not below {names[0]}'s parent")
+            links = []
+            for body in reversed(bodies):
+                p, quat = _body_frame(body, f"{path} body {body.get('name')}")
+                j, jpos, axis = -1, np.zeros(3), np.array([0.0, 0.0, 1.0])
+                hinges = [jt for jt in body.findall("joint") if jt.get("name") in names]
+                if len(body.findall("joint")) != len(hinges) or len(hinges) > 1:
+                    raise ValueError(f"{path} body {body.get('name')}: expected at most one of "
+                                     f"the joints {list(names)} and no other joint")
+                if hinges:
+                    jt = hinges[0]
+                    c = cls_of[body]
+                    jtype = defaults.get(jt, c, "type", "hinge")
+                    if jtype != "hinge":
+                        raise ValueError(f"{path} joint {jt.get('name')}: type {jtype!r}, need hinge")
+                    j = list(joint_names).index(jt.get("name"))
+                    jpos = _floats(defaults.get(jt, c, "pos", "0 0 0"), 3, f"joint {j} pos")
+                    axis = _floats(defaults.get(jt, c, "axis", "0 0 1"), 3, f"joint {j} axis")
+                    axis = axis / np.linalg.norm(axis)
+                links.append((p, quat, j, jpos, axis))
+            foot_off = cls._find_foot(last, leg, defaults, cls_of, path)
+            chains[leg], foot[leg] = links, foot_off
+        return cls(chains, foot)
+
+    @staticmethod
+    def _find_foot(last: ET.Element, leg: str, defaults: _MjcfDefaults, cls_of, path) -> np.ndarray:
+        """Foot centre in ``last``'s frame: searched in ``last`` and its descendant bodies."""
+        wanted = (f"{leg}_foot", leg)
+
+        def search(body: ET.Element, rot: np.ndarray, pos: np.ndarray):
+            for tag in ("geom", "site"):
+                for e in body.findall(tag):
+                    if e.get("name") in wanted:
+                        p = _floats(defaults.get(e, cls_of[body], "pos", "0 0 0"), 3,
+                                    f"{tag} {e.get('name')} pos")
+                        return pos + rot @ p
+            for child in body.findall("body"):
+                p, quat = _body_frame(child, f"{path} body {child.get('name')}")
+                cpos, crot = pos + rot @ p, rot @ quat_to_matrix(quat)
+                hit = search(child, crot, cpos)
+                if hit is not None:
+                    return hit
+                if child.get("name") in wanted:
+                    return cpos
+            return None
+        hit = search(last, np.eye(3), np.zeros(3))
+        if hit is None:
+            raise ValueError(f"{path}: no geom, site or body named {wanted[0]!r} or {wanted[1]!r} "
+                             f"below {last.get('name')}")
+        return hit
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"legs": list(LEGS),
+                "chains": {leg: [{"pos": p.tolist(), "quat": q.tolist(), "joint": int(j),
+                                  "joint_pos": jp.tolist(), "axis": ax.tolist()}
+                                 for p, q, j, jp, ax in self.chains[leg]] for leg in LEGS},
+                "foot": {leg: self.foot[leg].tolist() for leg in LEGS}}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "LegKinematics":
+        if list(d.get("legs", [])) != list(LEGS):
+            raise ValueError(f"kinematics.legs = {d.get('legs')!r}; this builder needs {list(LEGS)}")
+        chains = {leg: [(np.asarray(k["pos"], float), np.asarray(k["quat"], float), int(k["joint"]),
+                         np.asarray(k["joint_pos"], float), np.asarray(k["axis"], float))
+                        for k in d["chains"][leg]] for leg in LEGS}
+        joints = sorted(j for leg in LEGS for _, _, j, _, _ in chains[leg] if j >= 0)
+        if joints != list(range(12)):
+            raise ValueError(f"kinematics: the chains must use each joint 0..11 once, got {joints}")
+        return cls(chains, {leg: np.asarray(d["foot"][leg], float) for leg in LEGS})
+
+
+# ----------------------------------------------------------------------------- measurements
+@dataclass
+class RawMeasurement:
+    """One control tick of raw robot measurements (what the Unitree SDK and a UWB system give).
+
+    All arrays are float; lengths in m, angles in rad, velocities in rad/s.
+    """
+
+    imu_quat: np.ndarray
+    """(4,) base orientation **(w, x, y, z)**, as the Unitree SDK's ``imu_state.quaternion`` gives
+    it (MuJoCo's order too; the Sim stores (x, y, z, w)). Need not be normalised; q and -q agree.
+    Its yaw must be in the UWB frame (see ``ObservationBuilder(imu_yaw_offset=...)``)."""
+    imu_gyro: np.ndarray
+    """(3,) base angular velocity in the **base frame** [rad/s] (``imu_state.gyroscope``)."""
+    joint_pos: np.ndarray
+    """(12,) joint angles [rad] in **Unitree SDK order** (FR, FL, RR, RL x hip, thigh, calf)."""
+    joint_vel: np.ndarray
+    """(12,) joint velocities [rad/s], SDK order."""
+    robot_pos: np.ndarray
+    """(2,) planar position of the trunk origin in the UWB/world frame [m] (tag offset removed)."""
+    box_pos: np.ndarray
+    """(2,) planar position of the box centre in the UWB/world frame [m]."""
+    corridor: np.ndarray
+    """(4, 2) active corridor vertices, world frame, counter-clockwise [m]."""
+    goal: np.ndarray
+    """(2,) the local goal of the active corridor, world frame [m]."""
+
+
+_SHAPES = {"imu_quat": (4,), "imu_gyro": (3,), "joint_pos": (12,), "joint_vel": (12,),
+           "robot_pos": (2,), "box_pos": (2,), "corridor": (4, 2), "goal": (2,)}
+
+
+def check_measurement(raw: RawMeasurement) -> dict[str, np.ndarray]:
+    """Float64 copies of every field; ValueError naming the field for a wrong shape, a NaN/inf, a
+    zero quaternion or a corridor that is not counter-clockwise."""
+    out = {}
+    for name, shape in _SHAPES.items():
+        a = np.asarray(getattr(raw, name), dtype=np.float64)
+        if a.shape != shape:
+            raise ValueError(f"RawMeasurement.{name} must have shape {shape}, got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"RawMeasurement.{name} must be finite, got {a.tolist()}")
+        out[name] = a
+    if np.linalg.norm(out["imu_quat"]) < 1e-6:
+        raise ValueError("RawMeasurement.imu_quat has norm ~0; need a unit (w, x, y, z) quaternion")
+    v = out["corridor"]
+    # shoelace: 2A = sum_i (x_i y_{i+1} - x_{i+1} y_i); > 0 for counter-clockwise
+    area2 = float(np.sum(v[:, 0] * np.roll(v[:, 1], -1) - np.roll(v[:, 0], -1) * v[:, 1]))
+    if area2 <= 0.0:
+        raise ValueError(f"RawMeasurement.corridor must be counter-clockwise with non-zero area "
+                         f"(signed area {0.5 * area2:.4g} m^2); reverse the vertex order if it "
+                         "is clockwise")
+    return out
+
+
+# ----------------------------------------------------------------------------- builder
+def _rot2_heading(yaw: float, v: np.ndarray) -> np.ndarray:
+    """World planar vector(s) (..., 2) into the heading frame: Rz(-yaw) v = (c x + s y, -s x + c y)."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.stack([c * v[..., 0] + s * v[..., 1], -s * v[..., 0] + c * v[..., 1]], axis=-1)
+
+
+class ObservationBuilder:
+    """Keeps the actor history and returns the policy input from raw measurements.
+
+    ``contract`` is a :class:`~corridorpush.deploy.export.PolicyContract`, its JSON path or dict,
+    or a :class:`~corridorpush.config.SimConfig` (then the kinematics come from ``robots/go2.xml``).
+    Use::
+
+        builder.reset()                     # episode start: history and last action zeroed
+        obs = builder.build(raw)            # (690,) float32, newest frame last
+        a = policy(obs); builder.record_action(a)   # a_t becomes the next frame's last action
+    """
+
+    def __init__(self, contract, imu_yaw_offset: float = 0.0,
+                 noise_rng: np.random.Generator | None = None, noise_level: float = 1.0):
+        from .export import PolicyContract, contract_from_config
+        from ..config import SimConfig
+        if isinstance(contract, SimConfig):
+            contract = contract_from_config(contract)
+        elif isinstance(contract, (str, Path)):
+            contract = PolicyContract.load(contract)
+        elif isinstance(contract, dict):
+            contract = PolicyContract.from_dict(contract)
+        if not isinstance(contract, PolicyContract):
+            raise ValueError(f"contract must be a PolicyContract, its JSON path/dict or a SimConfig, "
+                             f"got {type(contract).__name__}")
+        contract.validate()
+        if not math.isfinite(imu_yaw_offset):
+            raise ValueError(f"imu_yaw_offset = {imu_yaw_offset}; must be a finite angle [rad]")
+        if not (0.0 <= noise_level <= 10.0):
+            raise ValueError(f"noise_level = {noise_level} is outside the allowed range [0, 10]")
+        self.contract = contract
+        self.kinematics = LegKinematics.from_dict(contract.kinematics)
+        self.imu_yaw_offset = float(imu_yaw_offset)
+        self.history_length = contract.history_length
+        self.frame_dim = contract.frame_dim
+        self.obs_dim = contract.obs_dim
+        self.scale = np.concatenate([np.full(t["dim"], t["scale"], dtype=np.float64)
+                                     for t in contract.terms])
+        self.slices = {t["name"]: slice(t["start"], t["start"] + t["dim"]) for t in contract.terms}
+        # sim-to-sim only: Table IX noise U(-n, n) on the raw value, n = noise * level
+        self.noise_rng = noise_rng
+        self.noise = noise_level * np.concatenate([np.full(t["dim"], t["noise"], dtype=np.float64)
+                                                   for t in contract.terms])
+        self.sdk_to_model = np.asarray(contract.sdk_to_model, dtype=np.int64)
+        self.q0 = np.asarray(contract.default_joint_pos, dtype=np.float64)
+        self.history = np.zeros((self.history_length, self.frame_dim), dtype=np.float32)
+        self.last_action = np.zeros(contract.action_dim, dtype=np.float64)
+
+    def reset(self) -> None:
+        """Start of an episode: history cleared (zeros) and last action 0, as the Sim's reset."""
+        self.history[:] = 0.0
+        self.last_action[:] = 0.0
+
+    def record_action(self, action: np.ndarray) -> None:
+        """Remember a_t (12,) (unscaled policy output, model order) for the next frame."""
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape != self.last_action.shape or not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be {self.last_action.shape[0]} finite values, got "
+                             f"shape {a.shape}")
+        self.last_action[:] = a
+
+    def raw_terms(self, raw: RawMeasurement) -> dict[str, np.ndarray]:
+        """Every Table I quantity before scaling, by ACTOR_TERMS name (float64)."""
+        m = check_measurement(raw)
+        q = m["imu_quat"] / np.linalg.norm(m["imu_quat"])
+        if self.imu_yaw_offset != 0.0:
+            # q_world = q_z(offset) * q_imu
+            h = 0.5 * self.imu_yaw_offset
+            q = quat_mul(np.array([math.cos(h), 0.0, 0.0, math.sin(h)]), q)
+        rot = quat_to_matrix(q)
+        yaw = heading_yaw(rot)
+        # base tilt: q_tilt = conj(q_yaw) * q, yaw removed; w * (x, y, z) is invariant to q -> -q
+        q_tilt = quat_mul(np.array([math.cos(0.5 * yaw), 0.0, 0.0, -math.sin(0.5 * yaw)]), q)
+        c, s = math.cos(yaw), math.sin(yaw)
+        rz_t = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])  # Rz(yaw)^T
+        q_model = m["joint_pos"][self.sdk_to_model]
+        qd_model = m["joint_vel"][self.sdk_to_model]
+        feet = self.kinematics.foot_positions(q_model, ("FL", "FR"))
+        p_r, p_o, p_g = m["robot_pos"], m["box_pos"], m["goal"]
+        t = {
+            "ang_vel": m["imu_gyro"],
+            "orientation_x": rz_t @ rot[:, 0],               # base x-axis in the heading frame
+            "quat_sign_inv": q_tilt[0] * q_tilt[1:],
+            "front_feet_pos": feet[:2, :2].reshape(4),        # (x, y) FL then FR, base frame
+            "projected_gravity": rot.T @ np.array([0.0, 0.0, -1.0]),
+            "joint_pos": q_model - self.q0,
+            "joint_vel": qd_model,
+            "last_action": self.last_action.copy(),
+            "dist_robot_obj": np.array([np.linalg.norm(p_o - p_r)]),
+            "dist_robot_goal": np.array([np.linalg.norm(p_g - p_r)]),
+            "dist_obj_goal": np.array([np.linalg.norm(p_g - p_o)]),
+            "obj_pos": _rot2_heading(yaw, p_o - p_r),
+            "goal_pos": _rot2_heading(yaw, p_g - p_r),
+            "goal_pos_obj": _rot2_heading(yaw, p_g - p_o),
+            "corridor_vertices": _rot2_heading(yaw, m["corridor"] - p_r).reshape(8),
+        }
+        if not self.contract.corridor_obs:
+            t["corridor_vertices"] = np.zeros(8)
+        return t
+
+    def frame(self, raw: RawMeasurement) -> np.ndarray:
+        """The current frame (69,) float32: scaled, clipped to +-obs_clip; history untouched.
+        With ``noise_rng`` (sim-to-sim tests only) the Sim's training noise is added first:
+        (raw + U(-n, n)) * scale, the NoC corridor values staying 0."""
+        terms = self.raw_terms(raw)
+        f = np.zeros(self.frame_dim, dtype=np.float64)
+        for name, sl in self.slices.items():
+            f[sl] = terms[name]
+        if self.noise_rng is not None:
+            f += self.noise_rng.uniform(-1.0, 1.0, self.frame_dim) * self.noise
+            if not self.contract.corridor_obs:
+                f[self.slices["corridor_vertices"]] = 0.0
+        clip = self.contract.obs_clip
+        return np.clip(f * self.scale, -clip, clip).astype(np.float32)
+
+    def build(self, raw: RawMeasurement) -> np.ndarray:
+        """Shift the history by one frame, append the current one, return a (obs_dim,) float32
+        copy (time-major, oldest first, newest last)."""
+        f = self.frame(raw)
+        self.history[:-1] = self.history[1:]
+        self.history[-1] = f
+        return self.history.reshape(-1).copy()
+
+
+def actor_term_slices() -> dict[str, slice]:
+    """Slices of each ACTOR_TERMS entry inside one frame (69,)."""
+    out, i = {}, 0
+    for name, dim, _, _ in ACTOR_TERMS:
+        out[name] = slice(i, i + dim)
+        i += dim
+    assert i == ACTOR_FRAME_DIM
+    return out

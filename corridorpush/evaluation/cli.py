@@ -1,0 +1,191 @@
+"""``corridorpush evaluate`` (Table XI) and ``corridorpush play`` (missions): parsers and runners.
+
+The top-level ``corridorpush/cli.py`` registers these with ``add_evaluate_parser(subparsers)`` /
+``add_play_parser(subparsers)``; each parser's default ``func`` is its ``run_*``. For use without it:
+``python -m corridorpush.evaluation.cli evaluate ...``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ..config import apply_overrides, preset
+from . import harness, missions, plots, report, usd
+
+
+def _policy_args(p: argparse.ArgumentParser) -> None:
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--checkpoint", nargs="+", metavar="[NAME=]PATH",
+                     help="training checkpoint(s) (model_*.pt); NAME labels the table column")
+    src.add_argument("--policy", choices=("zero", "random", "scripted"),
+                     help="a built-in policy instead of a checkpoint")
+    p.add_argument("--preset", nargs="+", default=["full"], choices=("full", "noc", "noa"),
+                   help="config preset(s): with --policy one model per preset; with --checkpoint "
+                        "the config used where no config.json sits beside the checkpoint (one "
+                        "for all, or one per checkpoint)")
+    p.add_argument("--override", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="SimConfig overrides applied last, e.g. terrain.kind=flat")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--episode-s", type=float, default=None,
+                   help="episode length [s] (default: the config's, 20 s)")
+    p.add_argument("--arrival-tolerance", type=float, default=0.25,
+                   help="box within this distance of the final goal counts as arrived [m]")
+    p.add_argument("--out", required=True, help="output folder")
+
+
+def add_evaluate_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser("evaluate", help="Table XI evaluation (section IV-A.2)",
+                              description=__doc__)
+    _policy_args(p)
+    p.add_argument("--trials", type=int, default=216, help="trials per (size, level) cell")
+    p.add_argument("--sizes", nargs="+", type=float, default=[0.3, 0.4, 0.5],
+                   help="corridor growth Size [m]")
+    p.add_argument("--levels", nargs="+", type=int, default=[1, 2], choices=(1, 2))
+    p.add_argument("--terrain", default="mixed", choices=("flat", "rough", "slope", "mixed"))
+    p.add_argument("--plot", action="store_true", help="write Fig.-2-style PNGs per trial")
+    p.add_argument("--plot-per-cell", type=int, default=2, help="trials plotted per cell")
+    p.add_argument("--compare-paper", action="store_true",
+                   help="print the paper's Table XI numbers beside ours")
+    p.set_defaults(func=run_evaluate)
+    return p
+
+
+def add_play_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser("play", help="run missions (obstacle maps, planned corridors)",
+                              description=__doc__)
+    _policy_args(p)
+    p.add_argument("--mission", nargs="+", required=True,
+                   help="mission file(s) or packaged mission name(s); 'all' = every packaged one")
+    p.add_argument("--repeats", type=int, default=1, help="envs per mission")
+    p.add_argument("--usd", action="store_true", help="write a USD recording of run 0")
+    p.add_argument("--video", action="store_true",
+                   help="write a top-down GIF of run 0 (matplotlib + Pillow; no 3D renderer)")
+    p.set_defaults(func=run_play)
+    return p
+
+
+def _models(args, num_envs: int, cfg_of) -> list[tuple[str, object, object]]:
+    """(name, policy, SimConfig) per model from --checkpoint / --policy and --preset."""
+    out = []
+    if args.checkpoint:
+        if len(args.preset) not in (1, len(args.checkpoint)):
+            raise ValueError(f"--preset needs 1 or {len(args.checkpoint)} values (one per "
+                             f"checkpoint), got {len(args.preset)}")
+        for i, spec in enumerate(args.checkpoint):
+            name, _, path = spec.rpartition("=")
+            pre = args.preset[i if len(args.preset) > 1 else 0]
+            if not name:  # the preset when one is given per checkpoint, else the file name
+                name = pre if len(args.preset) == len(args.checkpoint) > 1 else Path(path).stem
+            if name in [m[0] for m in out]:
+                name = f"{name}_{i}"
+            base = harness.checkpoint_config(path) or pre
+            out.append((name, harness.checkpoint_policy(path, args.device), cfg_of(base)))
+    else:
+        for pre in args.preset:
+            out.append((pre, harness.make_policy(args.policy, num_envs, args.device, args.seed),
+                        cfg_of(pre)))
+    return out
+
+
+def _progress(t, total):
+    print(f"\r  step {t}/{total}", end="" if t < total else "\n", file=sys.stderr, flush=True)
+
+
+def run_evaluate(args) -> dict:
+    """Evaluate every model on all cells; write table.md, results.json (and plots)."""
+    out = Path(args.out)
+    n = len(args.sizes) * len(args.levels) * int(args.trials)
+
+    def cfg_of(base):
+        return apply_overrides(harness.eval_config(base, args.terrain), args.override).validate()
+
+    results = {}
+    for name, policy, cfg in _models(args, n, cfg_of):
+        print(f"evaluating {name}: {n} envs ({args.trials} trials x {len(args.sizes)} sizes x "
+              f"{len(args.levels)} levels)", file=sys.stderr)
+        results[name] = harness.evaluate(
+            policy, cfg, args.sizes, args.levels, args.trials, args.device, args.seed,
+            arrival_tolerance=args.arrival_tolerance, episode_s=args.episode_s,
+            progress=_progress)
+    meta = {"command": "evaluate", "policy": args.policy, "checkpoint": args.checkpoint,
+            "preset": args.preset, "override": args.override}
+    paths = report.write_reports(out, results, args.compare_paper, meta)
+    print(paths["table"].read_text())
+    if args.plot:
+        paths["plots"] = _plot_trials(out / "plots", results, args.plot_per_cell)
+    return {"paths": paths, "results": results}
+
+
+def _plot_trials(folder: Path, results: dict, per_cell: int) -> list[Path]:
+    written, grid = [], []
+    for name, res in results.items():
+        for c in range(len(res.cells)):
+            for i in np.nonzero(res.trials.cell == c)[0][:max(0, per_cell)]:
+                sc = plots.trial_scene(res, int(i))
+                sc.title = f"{name} | {sc.title}"
+                written.append(plots.plot_trial(sc, folder / f"{name}_trial{int(i):05d}.png"))
+                grid.append(sc)
+    if grid:
+        written.append(plots.plot_grid(grid, folder / "summary.png",
+                                       ncols=max(1, len(results[next(iter(results))].cells))))
+    return written
+
+
+def run_play(args) -> dict:
+    """Run each mission; write <name>_result.json, <name>.png, missions.md (+ USD / GIF)."""
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    names = list(missions.packaged_missions()) if args.mission == ["all"] else args.mission
+    ms = [missions.load_mission(x) for x in names]
+
+    def cfg_of(base):
+        return apply_overrides(preset(base) if isinstance(base, str) else base, args.override)
+
+    rows, files, scenes = [], {}, []
+    for name, policy, cfg in _models(args, int(args.repeats), cfg_of):
+        for m in ms:
+            print(f"mission {m.name} with {name}", file=sys.stderr)
+            res = missions.run_mission(m, policy, cfg, args.device, args.seed, args.repeats,
+                                       args.arrival_tolerance, args.episode_s)
+            tag = f"{m.name}_{name}"
+            (out / f"{tag}_result.json").write_text(
+                json.dumps(report._py({"model": name, **res.to_dict()}), indent=1))
+            sc = plots.mission_scene(res)
+            files[tag] = {"json": out / f"{tag}_result.json",
+                          "png": plots.plot_mission(sc, out / f"{tag}.png")}
+            scenes.append(sc)
+            if args.usd:
+                files[tag]["usd"] = usd.write_usd(
+                    out / f"{tag}.usda", res.trajectories, 0, res.plan.corridors,
+                    res.plan.local_goals, m.goal, m.obstacles, m.box_size)
+            if args.video:
+                files[tag]["video"] = plots.animate_topdown(sc, out / f"{tag}.gif")
+            rows.append((m.name, name, res.summary))
+    table = report.mission_table(rows)
+    (out / "missions.md").write_text(table)
+    files["summary_png"] = plots.plot_grid(scenes, out / "missions_summary.png")
+    print(table)
+    return {"paths": files, "rows": rows}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="corridorpush")
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_evaluate_parser(sub)
+    add_play_parser(sub)
+    args = parser.parse_args(argv)
+    try:
+        args.func(args)
+    except ValueError as e:
+        parser.error(str(e))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

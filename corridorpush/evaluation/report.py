@@ -1,0 +1,156 @@
+"""Reports: the Markdown Table XI (models as columns, Size as rows, per level) with the paper's
+numbers beside ours on request, and JSON with every trial's outcome."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+# Table XI of the paper: metric -> level -> size -> model (None: the paper's "-")
+PAPER_TABLE_XI = {
+    "time_mean": {
+        1: {0.3: {"full": 4.83, "noc": 5.94, "noa": 5.79},
+            0.4: {"full": 4.87, "noc": 5.62, "noa": 4.03},
+            0.5: {"full": 4.92, "noc": 5.67, "noa": None}},
+        2: {0.3: {"full": 4.40, "noc": 5.01, "noa": 4.54},
+            0.4: {"full": 4.53, "noc": 5.25, "noa": 3.82},
+            0.5: {"full": 4.56, "noc": 5.30, "noa": 4.06}},
+    },
+    "arrival_rate": {
+        1: {0.3: {"full": 93.0, "noc": 78.7, "noa": 2.31},
+            0.4: {"full": 91.2, "noc": 77.8, "noa": 1.85},
+            0.5: {"full": 94.0, "noc": 78.2, "noa": 0.0}},
+        2: {0.3: {"full": 88.0, "noc": 68.1, "noa": 1.85},
+            0.4: {"full": 85.2, "noc": 73.6, "noa": 2.31},
+            0.5: {"full": 91.2, "noc": 70.8, "noa": 0.93}},
+    },
+    "success_rate": {
+        1: {0.3: {"full": 87.0, "noc": 72.2, "noa": 0.93},
+            0.4: {"full": 85.2, "noc": 76.9, "noa": 1.85},
+            0.5: {"full": 90.3, "noc": 77.8, "noa": 0.0}},
+        2: {0.3: {"full": 81.9, "noc": 19.0, "noa": 1.39},
+            0.4: {"full": 78.7, "noc": 23.6, "noa": 1.39},
+            0.5: {"full": 84.7, "noc": 37.5, "noa": 0.93}},
+    },
+}
+METRIC_ROWS = (("time_mean", "Time (s)", 2), ("arrival_rate", "Arrival (%)", 1),
+               ("success_rate", "Success (%)", 1))
+EXTRA_ROWS = (("violation_time_mean", "Outside corridor (s)", 2), ("fall_rate", "Falls (%)", 1))
+
+
+def paper_value(metric: str, level: int, size: float, model: str):
+    """The paper's Table XI entry, or None where the paper has none (other sizes / models)."""
+    by_size = PAPER_TABLE_XI.get(metric, {}).get(int(level), {})
+    for s, row in by_size.items():
+        if abs(s - float(size)) < 1e-6:
+            return row.get(model.lower())
+    return None
+
+
+def _fmt(v, digits: int) -> str:
+    return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) \
+        else f"{v:.{digits}f}"
+
+
+def _cell(cells: list[dict], size: float, level: int) -> dict | None:
+    for c in cells:
+        if abs(c["size"] - size) < 1e-6 and c["level"] == level:
+            return c
+    return None
+
+
+def markdown_table(results: dict[str, list[dict]], compare_paper: bool = False,
+                   extra: bool = True, title: str = "Evaluation metrics") -> str:
+    """Table XI as Markdown. ``results``: {model name: list of cell dicts (harness cells)}.
+    With ``compare_paper`` each entry reads ``ours (paper)`` (paper values for models named
+    full / noc / noa). ``extra`` adds our corridor-violation time and fall rows."""
+    if not results:
+        raise ValueError("markdown_table: results must hold at least one model")
+    models = list(results)
+    all_cells = [c for cs in results.values() for c in cs]
+    sizes = sorted({round(c["size"], 6) for c in all_cells})
+    levels = sorted({int(c["level"]) for c in all_cells})
+    n = sorted({int(c["n"]) for c in all_cells})
+    head = ["Metric", "Size"] + [f"Level {lv} {m}" for lv in levels for m in models]
+    lines = []
+    if title:  # "" leaves the caption out
+        lines.append(f"**{title}** ({'/'.join(map(str, n))} trials per "
+                     f"cell" + ("; entries: ours (paper)" if compare_paper else "") + ")\n")
+    lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    rows = METRIC_ROWS + (EXTRA_ROWS if extra else ())
+    for key, label, digits in rows:
+        for i, s in enumerate(sizes):
+            row = [label if i == 0 else "", f"{s:.1f}"]
+            for lv in levels:
+                for m in models:
+                    c = _cell(results[m], s, lv)
+                    txt = _fmt(None if c is None else c.get(key), digits)
+                    if compare_paper and key in PAPER_TABLE_XI:
+                        txt += f" ({_fmt(paper_value(key, lv, s, m), digits)})"
+                    row.append(txt)
+            lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _py(x):
+    """NumPy scalars / arrays and non-finite floats to JSON-ready values."""
+    if isinstance(x, dict):
+        return {str(k): _py(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_py(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _py(x.tolist())
+    if isinstance(x, np.generic):
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def trial_rows(res) -> list[dict]:
+    """Every trial of a harness.EvalResults: its setup and its outcome."""
+    ts, out = res.trials, res.outcomes
+    rows = []
+    for i in range(len(ts)):
+        sl = int(ts.seq_len[i])
+        rows.append({"trial": i, "cell": int(ts.cell[i]), "size": float(ts.size[i]),
+                     "level": int(ts.level[i]), "robot_pose": ts.robot_pose[i],
+                     "box_pos": ts.box_pos[i], "goal": ts.goal[i],
+                     "goal_inside": bool(ts.goal_inside[i]), "seq_len": sl,
+                     "corridors": ts.corridors[i, :sl], "local_goals": ts.local_goals[i, :sl],
+                     "box_size": None if res.trajectories.box_size0 is None else
+                     res.trajectories.box_size0[i], **out.row(i)})
+    return _py(rows)
+
+
+def results_json(models: dict, extra_meta: dict | None = None) -> dict:
+    """{"meta", "models": {name: {"meta", "cells", "trials"}}} for harness results by model."""
+    return _py({"meta": extra_meta or {},
+                "models": {name: {"meta": r.meta, "cells": r.cells, "trials": trial_rows(r)}
+                           for name, r in models.items()}})
+
+
+def write_reports(out_dir: str | Path, models: dict, compare_paper: bool = False,
+                  extra_meta: dict | None = None) -> dict[str, Path]:
+    """Write ``table.md`` and ``results.json`` under ``out_dir``; returns their paths."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    table = markdown_table({k: r.cells for k, r in models.items()}, compare_paper)
+    (out / "table.md").write_text(table)
+    (out / "results.json").write_text(json.dumps(results_json(models, extra_meta), indent=1))
+    return {"table": out / "table.md", "json": out / "results.json"}
+
+
+def mission_table(rows: list[tuple[str, str, dict]]) -> str:
+    """Markdown of mission results: rows of (mission, model, MissionResult.summary)."""
+    head = ("| Mission | Model | Corridors | Reached (%) | Time (s) | Outside corridor (s) | "
+            "Obstacle contact (%) | Falls |")
+    lines = [head, "|" + "---|" * 8]
+    for mission, model, s in rows:
+        lines.append(f"| {mission} | {model} | {s['corridors']} | {_fmt(s['arrival_rate'], 1)} | "
+                     f"{_fmt(s['time_mean'], 2)} | {_fmt(s['violation_time_mean'], 2)} | "
+                     f"{_fmt(s['obstacle_contact_rate'], 1)} | {s['falls']} |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,182 @@
+"""``corridorpush train``: the command-line front of the learner.
+
+The top-level dispatcher calls :func:`add_train_parser` and then ``args.func(args)``
+(= :func:`run_train`); ``python -m corridorpush.learn.cli train ...`` runs it alone.
+
+Examples::
+
+    corridorpush train --num-envs 4096 --max-iterations 1500 --run-dir runs/full
+    corridorpush train --preset noc --set train.constraint_method=both --set sim.terrain.kind=flat
+    corridorpush train --resume runs/full --time-limit-s 540      # continue up to 1500 in total
+    corridorpush train --task toy --num-envs 256 --max-iterations 50 --device cpu
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+from ..config import PRESETS, SimConfig, TrainConfig, apply_overrides, preset
+from . import checkpoint as ckpt_io
+from .runner import OnPolicyRunner
+from .toy import TOY_CAT_P_MAX, PointMassCorridor, ToyConfig
+
+TASKS = ("push", "toy")
+
+
+def add_train_parser(subparsers) -> argparse.ArgumentParser:
+    """Add the ``train`` sub-command to an ``argparse`` sub-parser collection."""
+    p = subparsers.add_parser(
+        "train", help="train a policy with constrained PPO (NP3O / CaT)",
+        description="Train the box-pushing policy (or the toy task) with PPO + NP3O / "
+                    "Constraints-as-Terminations. Writes config.json, model_<it>.pt, "
+                    "model_latest.pt, progress.csv and TensorBoard events to the run folder.",
+        formatter_class=argparse.RawDescriptionHelpFormatter, epilog="examples:" + __doc__.split("Examples::")[1])
+    p.add_argument("--task", choices=TASKS, default=None,
+                   help="push: the Go2 box-pushing Sim; toy: point mass in a corridor "
+                        "(default: push, or the resumed run's task)")
+    p.add_argument("--preset", choices=tuple(PRESETS), default="full",
+                   help="SimConfig preset (Full / NoC / NoA ablations); push only (default: full)")
+    p.add_argument("--num-envs", type=int, default=None,
+                   help="parallel envs (default: the config's, 4096 for push, 256 for toy)")
+    p.add_argument("--device", default=None, help="torch/Warp device (default: cuda:0 if "
+                   "available, else cpu)")
+    p.add_argument("--max-iterations", type=int, default=None,
+                   help="total learning iterations (train.max_iterations, Table-X default "
+                        "1500); a resumed run trains until this total")
+    p.add_argument("--run-dir", default=None,
+                   help="run folder (default: runs/<task>_<date-time>, or the resumed one)")
+    p.add_argument("--resume", default=None, metavar="PATH_OR_RUN_DIR",
+                   help="continue from a checkpoint file or a run folder's model_latest.pt")
+    p.add_argument("--seed", type=int, default=None, help="train.seed (also seeds the env)")
+    p.add_argument("--set", action="append", default=[], dest="overrides",
+                   metavar="KEY=VALUE",
+                   help="config override, repeatable: sim.<field>=..., train.<field>=..., "
+                        "toy.<field>=... (values parsed as JSON)")
+    p.add_argument("--time-limit-s", type=float, default=None,
+                   help="stop cleanly with a checkpoint before this wall time [s]")
+    p.add_argument("--log-interval", type=int, default=1,
+                   help="print a progress line every this many iterations (default: 1)")
+    p.add_argument("--no-tensorboard", action="store_true", help="do not write TensorBoard logs")
+    p.set_defaults(func=run_train)
+    return p
+
+
+def _split_overrides(items: list[str]) -> dict[str, list[str]]:
+    out: dict[str, list[str]] = {"sim": [], "train": [], "toy": []}
+    for item in items:
+        head, _, rest = item.partition(".")
+        if head not in out or not rest:
+            raise ValueError(f"--set {item!r}: keys start with sim., train. or toy. "
+                             "(e.g. train.learning_rate=5e-4)")
+        out[head].append(rest)
+    return out
+
+
+def _configs(args):
+    """(task, sim_cfg | None, train_cfg, toy_cfg | None, checkpoint path | None)."""
+    ck_path = None
+    if args.resume is not None:
+        ck_path = ckpt_io.resolve_checkpoint(args.resume)
+        ck = ckpt_io.read_checkpoint(ck_path)
+        conf = ck["configs"]
+        extra = conf.get("extra") or {}
+        task = extra.get("task", "push")
+        if args.task is not None and args.task != task:
+            raise ValueError(f"--task {args.task} but the checkpoint {ck_path} is a {task} run")
+        train = TrainConfig.from_dict(conf["train"])
+        sim = SimConfig.from_dict(conf["sim"]) if conf.get("sim") else None
+        toy = ToyConfig(**{k: tuple(v) if isinstance(v, list) else v
+                           for k, v in extra["toy"].items()}) if task == "toy" else None
+    else:
+        task = args.task or "push"
+        train = TrainConfig()
+        sim = preset(args.preset) if task == "push" else None
+        toy = ToyConfig() if task == "toy" else None
+        if task == "toy":
+            train.cat_p_max = TOY_CAT_P_MAX
+    ov = _split_overrides(args.overrides)
+    for name, cfg in (("sim", sim), ("toy", toy)):
+        if ov[name] and cfg is None:
+            raise ValueError(f"--set {name}.* does not apply to --task {task}")
+        if cfg is not None:
+            apply_overrides(cfg, ov[name])
+    apply_overrides(train, ov["train"])
+    if args.num_envs is not None:
+        if args.num_envs < 1:
+            raise ValueError(f"--num-envs {args.num_envs}; allowed range [1, inf)")
+        if sim is not None:
+            sim.num_envs = args.num_envs
+        if toy is not None:
+            toy = dataclasses.replace(toy, num_envs=args.num_envs)
+    if args.seed is not None:
+        train.seed = args.seed
+    if args.max_iterations is not None:
+        train.max_iterations = args.max_iterations
+    if sim is not None:
+        sim.validate()
+    if toy is not None:
+        toy.validate()
+    return task, sim, train, toy, ck_path
+
+
+def run_train(args: argparse.Namespace) -> int:
+    """Run ``corridorpush train``; returns the process exit code (2 on bad input)."""
+    try:
+        task, sim, train, toy, ck_path = _configs(args)
+        if args.time_limit_s is not None and args.time_limit_s <= 0:
+            raise ValueError(f"--time-limit-s {args.time_limit_s}; allowed range (0, inf)")
+        device = args.device or ("cuda:0" if torch.cuda.is_available() else "cpu")
+        if args.run_dir is not None:
+            run_dir = Path(args.run_dir)
+        elif ck_path is not None:
+            run_dir = ck_path.parent
+        else:
+            run_dir = Path("runs") / f"{task}_{time.strftime('%Y%m%d-%H%M%S')}"
+        if task == "toy":
+            env = PointMassCorridor(toy, device=device, seed=train.seed)
+        else:
+            from corridorpush.sim import Sim   # lazy: Warp/Newton start-up only when needed
+            env = Sim(sim, num_envs=sim.num_envs, device=device, seed=train.seed)
+        extra = {"task": task, "preset": args.preset if task == "push" else None,
+                 "toy": toy.to_dict() if toy is not None else None}
+        runner = OnPolicyRunner(env, train, run_dir, sim_cfg=sim, extra_config=extra,
+                                log_interval=args.log_interval,
+                                tensorboard=not args.no_tensorboard)
+        if ck_path is not None:
+            runner.load(ck_path)
+            print(f"resumed {ck_path} at iteration {runner.iteration}", flush=True)
+        remaining = train.max_iterations - runner.iteration
+        if remaining <= 0:
+            print(f"nothing to do: iteration {runner.iteration} >= train.max_iterations "
+                  f"{train.max_iterations}", flush=True)
+            return 0
+        print(f"training {task} ({env.num_envs} envs, {device}, "
+              f"{train.constraint_method}) for {remaining} iterations into {run_dir}",
+              flush=True)
+        runner.learn(remaining, time_limit_s=args.time_limit_s)
+        print(f"stopped at iteration {runner.iteration}/{train.max_iterations}; checkpoint "
+              f"{run_dir / ckpt_io.LATEST}", flush=True)
+        return 0
+    except (ValueError, FileNotFoundError) as e:
+        print(f"corridorpush train: error: {e}", file=sys.stderr, flush=True)
+        return 2
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] != "train":
+        argv = ["train", *argv]
+    parser = argparse.ArgumentParser(prog="corridorpush")
+    add_train_parser(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

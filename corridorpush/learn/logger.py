@@ -1,0 +1,224 @@
+"""Training statistics: device-side accumulation per iteration, TensorBoard, progress.csv, console.
+
+:class:`RolloutStats` adds up everything on the device while the rollout runs (no ``.item()``
+per step) and :meth:`RolloutStats.read` moves it to the host once per iteration.
+
+Metric names (TensorBoard tags; the CSV uses the short names in brackets):
+
+* ``Train/mean_reward`` [mean_reward]: mean return of the episodes that ended this iteration
+  (NaN if none ended), ``Train/mean_episode_length`` [mean_episode_length] in steps,
+  ``Train/mean_step_reward`` [mean_step_reward]
+* ``Episode/<name>`` [Episode/<name>]: the env's ``info["episode"][name]``, weighted by the
+  number of envs that ended at each step; ``Terms/<name>``: mean over envs and steps of
+  ``info["terms"][name]``
+* ``Costs/<name>_violation`` [<name>_violation]: share of steps with cost > threshold d_k;
+  ``Costs/<name>_mean``: mean step cost
+* ``Loss/*``, ``Policy/mean_noise_std``, ``NP3O/kappa``, ``CaT/*``, ``Perf/*``
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import sys
+import warnings
+from pathlib import Path
+
+import torch
+
+
+class RolloutStats:
+    """Per-iteration sums on the device, plus per-env running episode return and length."""
+
+    def __init__(self, num_envs: int, cost_names: tuple[str, ...], thresholds: torch.Tensor,
+                 device: torch.device):
+        self.cost_names, self.device = tuple(cost_names), device
+        self.thresholds = thresholds
+        self.ep_return = torch.zeros(num_envs, device=device)
+        self.ep_length = torch.zeros(num_envs, device=device)
+        self.reset()
+
+    def reset(self) -> None:
+        k = len(self.cost_names)
+        z = lambda n=(): torch.zeros(n, device=self.device)
+        # [finished return sum, finished length sum, finished count, reward sum, CaT delta sum]
+        self._scalars = z(5)
+        self._cost_sum, self._viol_count = z(k), z(k)
+        self._episode: dict[str, torch.Tensor] = {}   # name -> (2,) [weighted sum, weight]
+        self._terms: dict[str, torch.Tensor] = {}     # name -> () sum of per-step means
+        self.steps = 0
+        self.samples = 0
+
+    def record(self, reward, cost, done, info: dict, delta) -> None:
+        """One env step; every tensor has leading dimension N. Device ops only."""
+        done_f = done.to(torch.float32)
+        n_done = done_f.sum()
+        self.ep_return += reward
+        self.ep_length += 1.0
+        self._scalars += torch.stack([(self.ep_return * done_f).sum(),
+                                      (self.ep_length * done_f).sum(), n_done, reward.sum(),
+                                      delta.sum()])
+        self.ep_return *= 1.0 - done_f
+        self.ep_length *= 1.0 - done_f
+        self._cost_sum += cost.sum(0)
+        self._viol_count += (cost > self.thresholds).to(torch.float32).sum(0)
+        for name, v in (info.get("episode") or {}).items():
+            v = torch.as_tensor(v, dtype=torch.float32, device=self.device).reshape(())
+            w = torch.where(n_done > 0, v * n_done, torch.zeros_like(v))
+            acc = self._episode.setdefault(name, torch.zeros(2, device=self.device))
+            acc += torch.stack([w, n_done])
+        for name, v in (info.get("terms") or {}).items():
+            v = torch.as_tensor(v, dtype=torch.float32, device=self.device)
+            self._terms[name] = self._terms.get(name, 0.0) + v.mean()
+        self.steps += 1
+        self.samples += reward.shape[0]
+
+    def read(self) -> dict:
+        """Host dict of this iteration's statistics (one device->host transfer)."""
+        ep_names, term_names = list(self._episode), list(self._terms)
+        parts = [self._scalars, self._cost_sum, self._viol_count]
+        parts += [self._episode[n] for n in ep_names]
+        parts += [self._terms[n].reshape(1) for n in term_names]
+        vals = torch.cat(parts).tolist()
+        fin_ret, fin_len, fin_n, rew_sum, delta_sum = vals[:5]
+        k = len(self.cost_names)
+        cost_sum, viol = vals[5:5 + k], vals[5 + k:5 + 2 * k]
+        rest = vals[5 + 2 * k:]
+        out = {
+            "mean_reward": fin_ret / fin_n if fin_n > 0 else math.nan,
+            "mean_episode_length": fin_len / fin_n if fin_n > 0 else math.nan,
+            "episodes_finished": fin_n,
+            "mean_step_reward": rew_sum / max(self.samples, 1),
+            "cat_termination_prob": delta_sum / max(self.samples, 1),
+            "violation": {n: viol[i] / max(self.samples, 1)
+                          for i, n in enumerate(self.cost_names)},
+            "cost_mean": {n: cost_sum[i] / max(self.samples, 1)
+                          for i, n in enumerate(self.cost_names)},
+            "episode": {}, "terms": {},
+        }
+        for i, n in enumerate(ep_names):
+            s, w = rest[2 * i], rest[2 * i + 1]
+            if w > 0:
+                out["episode"][n] = s / w
+        base = 2 * len(ep_names)
+        for i, n in enumerate(term_names):
+            out["terms"][n] = rest[base + i] / max(self.steps, 1)
+        return out
+
+    def state_dict(self) -> dict:
+        return {"ep_return": self.ep_return.clone(), "ep_length": self.ep_length.clone()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.ep_return.copy_(state["ep_return"])
+        self.ep_length.copy_(state["ep_length"])
+
+
+class TrainLogger:
+    """TensorBoard scalars, ``progress.csv`` rows and a console line per iteration."""
+
+    def __init__(self, run_dir: Path | None, cost_names: tuple[str, ...], log_interval: int = 1,
+                 tensorboard: bool = True, resume_iteration: int | None = None,
+                 stream=None):
+        if log_interval < 1:
+            raise ValueError(f"log_interval = {log_interval}; allowed range [1, inf)")
+        self.run_dir, self.cost_names = run_dir, tuple(cost_names)
+        self.log_interval, self.stream = int(log_interval), stream or sys.stdout
+        self.writer = None
+        self._csv_fields: list[str] | None = None
+        if run_dir is None:
+            return
+        self.csv_path = Path(run_dir) / "progress.csv"
+        if resume_iteration is not None and self.csv_path.exists():
+            self._truncate_csv(resume_iteration)
+        if tensorboard:
+            try:
+                from torch.utils.tensorboard import SummaryWriter
+            except ImportError:  # pragma: no cover - depends on the install
+                warnings.warn("tensorboard is not installed: no TensorBoard logs "
+                              "(pip install tensorboard)")
+            else:
+                # purge events a killed run logged after its checkpoint (steps > resume_iteration)
+                purge = None if resume_iteration is None else resume_iteration + 1
+                self.writer = SummaryWriter(str(run_dir), purge_step=purge)
+
+    def _truncate_csv(self, iteration: int) -> None:
+        """Keep only rows up to ``iteration`` (a killed run may have logged past its last
+        checkpoint)."""
+        with open(self.csv_path, newline="") as f:
+            reader = csv.DictReader(f)
+            rows, fields = list(reader), reader.fieldnames
+        if not fields:
+            return
+        self._csv_fields = fields
+        tmp = self.csv_path.with_suffix(".csv.tmp")
+        with open(tmp, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=fields)
+            w.writeheader()
+            w.writerows(r for r in rows if int(r["iteration"]) <= iteration)
+        tmp.replace(self.csv_path)
+
+    def log(self, it: int, record: dict, total_iterations: int | None = None) -> None:
+        """``record``: the runner's per-iteration dict (see ``OnPolicyRunner.learn``)."""
+        if self.writer is not None:
+            for tag, value in self.scalars(record).items():
+                if value is not None and math.isfinite(value):
+                    self.writer.add_scalar(tag, value, it)
+        if self.run_dir is not None:
+            self._write_csv(record)
+        if it % self.log_interval == 0 or (total_iterations is not None
+                                           and it == total_iterations):
+            print(self.console_line(record, total_iterations), file=self.stream, flush=True)
+
+    def scalars(self, r: dict) -> dict[str, float]:
+        s = {"Train/mean_reward": r["mean_reward"],
+             "Train/mean_episode_length": r["mean_episode_length"],
+             "Train/mean_step_reward": r["mean_step_reward"],
+             "Perf/total_fps": r["steps_per_s"], "Perf/collection_time": r["collection_time"],
+             "Perf/learning_time": r["learn_time"], "Policy/mean_noise_std": r["noise_std"],
+             "NP3O/kappa": r["kappa"], "CaT/termination_prob": r["cat_termination_prob"]}
+        for key in ("surrogate", "value_function", "cost_value_function", "cost_violation",
+                    "entropy", "approx_kl", "clip_fraction", "learning_rate",
+                    "skipped_updates"):
+            s[f"Loss/{key}"] = float(r[key])
+        for i, n in enumerate(self.cost_names):
+            s[f"Loss/cost_violation_{n}"] = r["cost_violation_k"][i]
+            s[f"Costs/{n}_violation"] = r["violation"][n]
+            s[f"Costs/{n}_mean"] = r["cost_mean"][n]
+            if r.get("cat_running_max") is not None:
+                s[f"CaT/{n}_running_max"] = r["cat_running_max"][i]
+        for n, v in r["episode"].items():
+            s[f"Episode/{n}"] = v
+        for n, v in r["terms"].items():
+            s[f"Terms/{n}"] = v
+        return s
+
+    def _write_csv(self, r: dict) -> None:
+        row = {"iteration": r["iteration"], "wall_time": f"{r['wall_time']:.3f}",
+               "env_steps": r["env_steps"], "mean_reward": r["mean_reward"],
+               "mean_episode_length": r["mean_episode_length"],
+               "mean_step_reward": r["mean_step_reward"],
+               "collection_time": f"{r['collection_time']:.4f}",
+               "learn_time": f"{r['learn_time']:.4f}"}
+        row.update({f"Episode/{n}": v for n, v in r["episode"].items()})
+        row.update({f"{n}_violation": r["violation"][n] for n in self.cost_names})
+        new = self._csv_fields is None
+        if new:   # columns are fixed by the first row written
+            self._csv_fields = list(row)
+        with open(self.csv_path, "a", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=self._csv_fields, extrasaction="ignore")
+            if new and f.tell() == 0:
+                w.writeheader()
+            w.writerow(row)
+
+    def console_line(self, r: dict, total: int | None) -> str:
+        it = f"{r['iteration']}/{total}" if total else f"{r['iteration']}"
+        rew = r["mean_reward"]
+        rew_s = f"{rew:8.3f}" if math.isfinite(rew) else "     n/a"
+        viol = " ".join(f"{n} {100.0 * r['violation'][n]:.1f}%" for n in self.cost_names)
+        return (f"[it {it}] {r['steps_per_s']:9.0f} steps/s | reward {rew_s} | "
+                f"step reward {r['mean_step_reward']:.4f} | viol: {viol} | "
+                f"coll {r['collection_time']:.2f}s learn {r['learn_time']:.2f}s")
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()

@@ -1,0 +1,179 @@
+"""Networks of the constrained learner: MLP, asymmetric actor-critic, cost critic, normaliser.
+
+Shapes use ``B`` for the batch (envs, or samples of a minibatch), ``A`` for the actor input
+(the flattened actor history), ``C`` for the privileged critic input, ``U`` for actions and ``K``
+for costs (constraints).
+
+* :class:`ActorCritic`: Gaussian policy ``pi(a|o) = N(mu_theta(o), diag(sigma^2))``, ``mu`` an MLP
+  on the actor history, ``sigma = exp(log_std)`` a learnable state-independent vector
+  initialised to ``TrainConfig.init_noise_std`` (1.0); value ``V_phi(s)`` an MLP on the
+  privileged observation. Both MLPs are [512, 256, 128] ELU by default (paper, Sec. III-A).
+* :class:`CostCritic`: ``V^C_psi(s)`` with one output per cost, made non-negative with a softplus
+  (a cost return is a discounted sum of non-negative costs).
+* :class:`EmpiricalNormalization`: running mean / variance of the inputs, updated from rollouts,
+  saved with the model (``state_dict`` buffers).
+* :class:`InferencePolicy`: normaliser + actor mean, the deployable policy (export, evaluation).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+from torch.distributions import Normal
+
+_ACTIVATIONS = {"elu": nn.ELU, "relu": nn.ReLU, "tanh": nn.Tanh}
+
+
+def _check_dims(name: str, dims: Sequence[int]) -> tuple[int, ...]:
+    dims = tuple(dims)
+    if len(dims) == 0 or any(int(d) != d or d < 1 for d in dims):
+        raise ValueError(f"{name} = {dims!r}: needs one or more positive integer layer widths")
+    return tuple(int(d) for d in dims)
+
+
+class MLP(nn.Sequential):
+    """``Linear -> act -> ... -> Linear``: (B, in_dim) -> (B, out_dim)."""
+
+    def __init__(self, in_dim: int, hidden_dims: Sequence[int], out_dim: int,
+                 activation: str = "elu"):
+        if activation not in _ACTIVATIONS:
+            raise ValueError(f"activation = {activation!r}; allowed: {', '.join(_ACTIVATIONS)}")
+        if in_dim < 1 or out_dim < 1:
+            raise ValueError(f"MLP needs in_dim >= 1 and out_dim >= 1, got {in_dim}, {out_dim}")
+        hidden = _check_dims("hidden_dims", hidden_dims)
+        layers: list[nn.Module] = []
+        last = in_dim
+        for h in hidden:
+            layers += [nn.Linear(last, h), _ACTIVATIONS[activation]()]
+            last = h
+        layers.append(nn.Linear(last, out_dim))
+        super().__init__(*layers)
+        self.in_dim, self.out_dim = int(in_dim), int(out_dim)
+
+
+class ActorCritic(nn.Module):
+    """Asymmetric actor-critic with a state-independent Gaussian policy."""
+
+    def __init__(self, num_actor_obs: int, num_critic_obs: int, num_actions: int,
+                 actor_hidden_dims: Sequence[int] = (512, 256, 128),
+                 critic_hidden_dims: Sequence[int] = (512, 256, 128),
+                 init_noise_std: float = 1.0, activation: str = "elu"):
+        super().__init__()
+        if not (math.isfinite(init_noise_std) and init_noise_std > 0.0):
+            raise ValueError(f"init_noise_std = {init_noise_std}; allowed range (0, inf)")
+        self.actor = MLP(num_actor_obs, actor_hidden_dims, num_actions, activation)
+        self.critic = MLP(num_critic_obs, critic_hidden_dims, 1, activation)
+        # sigma = exp(log_std): always positive, unlike a raw std parameter
+        self.log_std = nn.Parameter(torch.full((num_actions,), math.log(init_noise_std)))
+        self.num_actor_obs, self.num_critic_obs = int(num_actor_obs), int(num_critic_obs)
+        self.num_actions = int(num_actions)
+
+    @property
+    def std(self) -> torch.Tensor:
+        """(U,) policy standard deviation sigma."""
+        return self.log_std.exp()
+
+    def distribution(self, actor_obs: torch.Tensor) -> Normal:
+        """pi(.|o) for (B, A) normalised actor observations; batch shape (B, U)."""
+        mean = self.actor(actor_obs)
+        # no argument validation: it syncs with the host, and a NaN must reach the NaN checks
+        return Normal(mean, self.std.expand_as(mean), validate_args=False)
+
+    def act(self, actor_obs: torch.Tensor):
+        """Sample a ~ pi(.|o). Returns (actions, log_prob, mean, std): (B, U), (B,), (B, U),
+        (B, U); ``log_prob = sum_u log N(a_u; mu_u, sigma_u)``."""
+        dist = self.distribution(actor_obs)
+        actions = dist.sample()
+        return actions, dist.log_prob(actions).sum(-1), dist.mean, dist.stddev
+
+    def act_inference(self, actor_obs: torch.Tensor) -> torch.Tensor:
+        """(B, A) -> (B, U): the mean action mu_theta(o)."""
+        return self.actor(actor_obs)
+
+    def evaluate(self, critic_obs: torch.Tensor) -> torch.Tensor:
+        """(B, C) -> (B,): V_phi(s)."""
+        return self.critic(critic_obs).squeeze(-1)
+
+
+class CostCritic(nn.Module):
+    """``V^C(s) = softplus(MLP(s))``: (B, C) -> (B, K), one non-negative value per cost."""
+
+    def __init__(self, num_critic_obs: int, num_costs: int,
+                 hidden_dims: Sequence[int] = (512, 256, 128), activation: str = "elu"):
+        super().__init__()
+        if num_costs < 1:
+            raise ValueError(f"num_costs = {num_costs}; a cost critic needs at least 1 cost")
+        self.net = MLP(num_critic_obs, hidden_dims, num_costs, activation)
+        self.num_costs = int(num_costs)
+
+    def forward(self, critic_obs: torch.Tensor) -> torch.Tensor:
+        return nn.functional.softplus(self.net(critic_obs))
+
+
+class EmpiricalNormalization(nn.Module):
+    """Running mean/variance normaliser: ``x_hat = (x - mu) / (sqrt(var) + eps)``.
+
+    ``update`` merges a batch with the parallel-variance rule (Chan et al.)::
+
+        n = n_a + n_b,   delta = mu_b - mu_a
+        mu  = mu_a + delta * n_b / n
+        var = (var_a n_a + var_b n_b + delta^2 n_a n_b / n) / n
+
+    Rows with any non-finite entry are left out of the statistics (so one diverged env cannot
+    poison the normaliser); a batch with no finite row leaves it unchanged. Everything stays on
+    the device: no host synchronisation.
+    """
+
+    def __init__(self, dim: int, eps: float = 1e-2):
+        super().__init__()
+        if dim < 1:
+            raise ValueError(f"EmpiricalNormalization dim = {dim}; allowed range [1, inf)")
+        self.eps = float(eps)
+        self.register_buffer("mean", torch.zeros(dim))
+        self.register_buffer("var", torch.ones(dim))
+        self.register_buffer("count", torch.zeros((), dtype=torch.float64))
+        self.dim = int(dim)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return (x - self.mean) / (self.var.sqrt() + self.eps)
+
+    @torch.no_grad()
+    def update(self, x: torch.Tensor) -> None:
+        """Merge the finite rows of ``x`` (B, dim) into the running statistics."""
+        valid = torch.isfinite(x).all(dim=-1, keepdim=True)            # (B, 1)
+        n_b = valid.sum().to(torch.float64)
+        n_b1 = n_b.clamp(min=1.0).to(x.dtype)
+        xv = torch.where(valid, x, torch.zeros_like(x))
+        mean_b = xv.sum(0) / n_b1
+        var_b = torch.where(valid, (x - mean_b) ** 2, torch.zeros_like(x)).sum(0) / n_b1
+        n_a = self.count
+        n = n_a + n_b
+        w_b = (n_b / n.clamp(min=1.0)).to(x.dtype)                      # n_b / n
+        w_ab = (n_a * n_b / n.clamp(min=1.0) ** 2).to(x.dtype)          # n_a n_b / n^2
+        w_a = (n_a / n.clamp(min=1.0)).to(x.dtype)                      # n_a / n
+        delta = mean_b - self.mean
+        new_mean = self.mean + delta * w_b
+        new_var = self.var * w_a + var_b * w_b + delta ** 2 * w_ab
+        keep = n_b == 0
+        self.mean.copy_(torch.where(keep, self.mean, new_mean))
+        self.var.copy_(torch.where(keep, self.var, new_var))
+        self.count.copy_(n)
+
+
+class InferencePolicy(nn.Module):
+    """Deployable policy: raw actor observation (B, A) -> mean action (B, U).
+
+    ``forward(o) = mu_theta((o - mean) / (std + eps))``; plain modules only, so it can be traced
+    or exported to ONNX."""
+
+    def __init__(self, actor: nn.Module, normalizer: nn.Module):
+        super().__init__()
+        self.normalizer = normalizer
+        self.actor = actor
+
+    @torch.no_grad()
+    def forward(self, actor_obs: torch.Tensor) -> torch.Tensor:
+        return self.actor(self.normalizer(actor_obs))

@@ -1,0 +1,269 @@
+"""PPO with the NP3O constraint extension and optional Constraints-as-Terminations.
+
+Per minibatch of M samples, with ratio ``rho_i = exp(log pi(a_i|o_i) - log pi_old(a_i|o_i))``,
+``clip(x) = clamp(x, 1 - eps, 1 + eps)``, normalised reward advantages ``Ahat_i`` and, for each
+constraint k, normalised cost advantages ``Ahat^C_ik`` and violations ``v_ik``
+(``storage.normalize_cost_advantages``)::
+
+    L^R      = mean_i max(-rho_i Ahat_i, -clip(rho_i) Ahat_i)                 # PPO surrogate
+    L^{C_k}  = mean_i max(rho_i Ahat^C_ik, clip(rho_i) Ahat^C_ik)             # cost surrogate
+    L^viol   = sum_k kappa_t * max(0, L^{C_k} + mean_i v_ik)                  # NP3O, per k
+    L^V      = mean_i max((V_i - R_i)^2, (V_old,i + clamp(V_i - V_old,i, -eps, eps) - R_i)^2)
+    L^{V_C}  = the same, averaged over samples and the K cost values
+    L        = L^R + c_viol L^viol + c_V L^V + c_VC L^{V_C} - c_H mean_i H[pi(.|o_i)]
+
+(P3O, Zhang et al. 2022: ``L^R + kappa sum_k max(0, L^{C_k} + (1 - gamma)(J_Ck - d_k))``; NP3O
+normalises both terms of each constraint by that constraint's advantage std, so constraints of
+different scale weigh alike.) Each constraint has its own ReLU: a satisfied constraint adds
+nothing, and one violated constraint is not averaged away by the others.
+
+Penalty weight schedule (documented and bounded)::
+
+    kappa_t = min(kappa_max, kappa_0 * growth^t),   t = learning iteration,  growth >= 1
+
+so kappa starts at ``np3o_penalty_init``, never decreases, and never exceeds
+``np3o_penalty_max``. With ``constraint_method`` ``cat`` or ``none`` the NP3O terms and the cost
+value loss are left out (the cost critic is then not trained). ``cat``/``both`` switch on
+:class:`~corridorpush.learn.cat.ConstraintsAsTerminations` at every step.
+
+Learning rate: Adam, adaptive-KL rule (rsl_rl): with the KL of the minibatch before its step,
+``lr /= 1.5`` if ``KL > 2 d_targ``, ``lr *= 1.5`` if ``0 < KL < d_targ / 2``, clamped to
+``[1e-5, 1e-2]``. A minibatch whose loss or gradient norm is not finite is skipped (counted and
+logged, no optimiser step).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+from ..config import TrainConfig
+from .cat import ConstraintsAsTerminations
+from .modules import ActorCritic, CostCritic
+from .storage import MiniBatch, RolloutStorage
+
+LR_MIN, LR_MAX = 1e-5, 1e-2
+"""Bounds of the adaptive-KL learning rate."""
+KL_EPS = 1e-5
+"""Inside the log of the KL between Gaussians (rsl_rl)."""
+
+
+def validate_train_config(cfg: TrainConfig, num_costs: int) -> TrainConfig:
+    """``cfg.validate()`` plus the learner's own ranges; ``cat_p_max`` must have one value per
+    cost of the env. Raises ValueError naming the field and the allowed range."""
+    cfg.validate()
+    checks = (("max_grad_norm", 0.0, 1e6, True), ("entropy_coef", 0.0, 1e3, False),
+              ("value_loss_coef", 0.0, 1e3, False), ("cost_value_loss_coef", 0.0, 1e3, False),
+              ("cost_violation_loss_coef", 0.0, 1e3, False), ("weight_decay", 0.0, 1.0, False),
+              ("np3o_penalty_init", 0.0, 1e6, True), ("np3o_penalty_growth", 1.0, 10.0, False),
+              ("cat_tau", 0.0, 1.0 - 1e-9, False), ("save_interval", 1, 1e9, False),
+              ("max_iterations", 0, 1e9, False))
+    for name, lo, hi, lo_open in checks:
+        v = float(getattr(cfg, name))
+        if not math.isfinite(v) or v < lo or v > hi or (lo_open and v == lo):
+            raise ValueError(f"train.{name} = {v} is outside the allowed range "
+                             f"{'(' if lo_open else '['}{lo}, {hi}]")
+    if cfg.np3o_penalty_max < cfg.np3o_penalty_init:
+        raise ValueError(f"train.np3o_penalty_max = {cfg.np3o_penalty_max} must be >= "
+                         f"train.np3o_penalty_init = {cfg.np3o_penalty_init}")
+    for name in ("actor_hidden_dims", "critic_hidden_dims"):
+        dims = tuple(getattr(cfg, name))
+        if not dims or any(int(d) != d or d < 1 for d in dims):
+            raise ValueError(f"train.{name} = {dims!r}: needs positive integer layer widths")
+    if len(cfg.cat_p_max) != num_costs:
+        raise ValueError(f"train.cat_p_max has {len(cfg.cat_p_max)} values but the env has "
+                         f"{num_costs} costs; give one value in [0, 1] per cost")
+    return cfg
+
+
+def penalty_weight(iteration: int, init: float, growth: float, maximum: float) -> float:
+    """NP3O kappa_t = min(kappa_max, kappa_0 * growth^t)."""
+    return float(min(maximum, init * growth ** float(iteration)))
+
+
+def surrogate_loss(log_prob, old_log_prob, advantages, clip: float) -> torch.Tensor:
+    """(M,) each -> (): mean_i max(-rho_i A_i, -clip(rho_i) A_i)."""
+    ratio = torch.exp(log_prob - old_log_prob)
+    return torch.max(-advantages * ratio,
+                     -advantages * ratio.clamp(1.0 - clip, 1.0 + clip)).mean()
+
+
+def cost_surrogate(log_prob, old_log_prob, cost_advantages, clip: float) -> torch.Tensor:
+    """(M,), (M,), (M, K) -> (K,): mean_i max(rho_i A^C_ik, clip(rho_i) A^C_ik)."""
+    ratio = torch.exp(log_prob - old_log_prob).unsqueeze(-1)
+    return torch.max(cost_advantages * ratio,
+                     cost_advantages * ratio.clamp(1.0 - clip, 1.0 + clip)).mean(0)
+
+
+def np3o_violation_loss(log_prob, old_log_prob, cost_advantages, cost_violation, clip: float,
+                        kappa: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """L^viol = sum_k kappa max(0, L^{C_k} + mean_i v_ik). Returns (total (), per-k (K,))."""
+    per_k = kappa * torch.relu(cost_surrogate(log_prob, old_log_prob, cost_advantages, clip)
+                               + cost_violation.mean(0))
+    return per_k.sum(), per_k
+
+
+def value_loss(pred, old, returns, clip: float, clipped: bool = True) -> torch.Tensor:
+    """Clipped value loss, mean over every element (M,) or (M, K)."""
+    unclipped = (pred - returns) ** 2
+    if not clipped:
+        return unclipped.mean()
+    pred_clipped = old + (pred - old).clamp(-clip, clip)
+    return torch.max(unclipped, (pred_clipped - returns) ** 2).mean()
+
+
+def gaussian_kl(mu_old, sigma_old, mu, sigma) -> torch.Tensor:
+    """(M, U) each -> (): mean_i KL(N_old || N_new), summed over action dims:
+    ``log(s/s_old) + (s_old^2 + (mu_old - mu)^2) / (2 s^2) - 1/2``."""
+    kl = (torch.log(sigma / sigma_old + KL_EPS)
+          + (sigma_old ** 2 + (mu_old - mu) ** 2) / (2.0 * sigma ** 2) - 0.5)
+    return kl.sum(-1).mean()
+
+
+class PPO:
+    """The algorithm: ``act``, ``process_env_step``, ``compute_returns``, ``update``."""
+
+    def __init__(self, policy: ActorCritic, cost_critic: CostCritic, cfg: TrainConfig,
+                 cost_thresholds, device: torch.device | str):
+        self.policy, self.cost_critic, self.cfg = policy, cost_critic, cfg
+        self.device = torch.device(device)
+        k = cost_critic.num_costs
+        self.thresholds = torch.as_tensor(cost_thresholds, dtype=torch.float32,
+                                          device=self.device).reshape(k)
+        self.use_np3o = cfg.constraint_method in ("np3o", "both")
+        self.cat = (ConstraintsAsTerminations(cfg.cat_p_max, self.thresholds.tolist(),
+                                              cfg.cat_tau, self.device)
+                    if cfg.constraint_method in ("cat", "both") else None)
+        self.params = list(policy.parameters()) + list(cost_critic.parameters())
+        self.learning_rate = float(cfg.learning_rate)
+        self.optimizer = torch.optim.Adam(self.params, lr=self.learning_rate,
+                                          weight_decay=cfg.weight_decay)
+        self.kappa = penalty_weight(0, cfg.np3o_penalty_init, cfg.np3o_penalty_growth,
+                                    cfg.np3o_penalty_max)
+        self.storage: RolloutStorage | None = None
+        self._t: dict[str, torch.Tensor] = {}
+
+    def init_storage(self, num_envs: int, num_actor_obs: int, num_critic_obs: int,
+                     num_actions: int) -> None:
+        self.storage = RolloutStorage(num_envs, self.cfg.num_steps_per_env, num_actor_obs,
+                                      num_critic_obs, num_actions, self.cost_critic.num_costs,
+                                      self.device)
+
+    # ------------------------------------------------------------------ rollout
+    def act(self, actor_obs: torch.Tensor, critic_obs: torch.Tensor) -> torch.Tensor:
+        """Sample actions (N, U) for normalised observations; remember what the step needs."""
+        actions, log_prob, mu, sigma = self.policy.act(actor_obs)
+        self._t = dict(actor_obs=actor_obs, critic_obs=critic_obs, actions=actions,
+                       log_prob=log_prob, mu=mu, sigma=sigma,
+                       values=self.policy.evaluate(critic_obs),
+                       cost_values=self.cost_critic(critic_obs))
+        return actions
+
+    def process_env_step(self, rewards, costs, dones, time_outs) -> torch.Tensor:
+        """Record the transition of the last ``act``; returns the CaT termination probability
+        delta (N,) (zeros when CaT is off)."""
+        if self.cat is not None:
+            delta = self.cat(costs)
+        else:
+            delta = torch.zeros_like(rewards)
+        self.storage.add(**self._t, rewards=rewards, costs=costs, dones=dones,
+                         time_outs=time_outs, survive=1.0 - delta)
+        return delta
+
+    def compute_returns(self, last_critic_obs: torch.Tensor) -> None:
+        self.storage.compute_returns(self.policy.evaluate(last_critic_obs),
+                                     self.cost_critic(last_critic_obs), self.cfg.gamma,
+                                     self.cfg.lam, self.thresholds)
+
+    # ------------------------------------------------------------------ update
+    def _losses(self, mb: MiniBatch):
+        cfg = self.cfg
+        dist = self.policy.distribution(mb.actor_obs)
+        log_prob = dist.log_prob(mb.actions).sum(-1)
+        entropy = dist.entropy().sum(-1).mean()
+        with torch.no_grad():
+            kl = gaussian_kl(mb.old_mu, mb.old_sigma, dist.mean, dist.stddev)
+            ratio = torch.exp(log_prob - mb.old_log_prob)
+            clip_frac = ((ratio - 1.0).abs() > cfg.clip_param).float().mean()
+        l_r = surrogate_loss(log_prob, mb.old_log_prob, mb.advantages, cfg.clip_param)
+        l_v = value_loss(self.policy.evaluate(mb.critic_obs), mb.values, mb.returns,
+                         cfg.clip_param)
+        loss = l_r + cfg.value_loss_coef * l_v - cfg.entropy_coef * entropy
+        k = self.cost_critic.num_costs
+        l_vc = torch.zeros((), device=self.device)
+        viol_k = torch.zeros(k, device=self.device)
+        if self.use_np3o:
+            l_vc = value_loss(self.cost_critic(mb.critic_obs), mb.cost_values, mb.cost_returns,
+                              cfg.clip_param)
+            l_viol, viol_k = np3o_violation_loss(log_prob, mb.old_log_prob, mb.cost_advantages,
+                                                 mb.cost_violation, cfg.clip_param, self.kappa)
+            loss = loss + cfg.cost_violation_loss_coef * l_viol + cfg.cost_value_loss_coef * l_vc
+        stats = torch.cat([torch.stack([l_r, l_v, entropy, kl, clip_frac, l_vc]).detach(),
+                           viol_k.detach()])
+        return loss, kl, stats
+
+    def update(self, iteration: int) -> dict:
+        """Epochs x minibatches of gradient steps on the stored rollout; clears the storage.
+
+        Returns mean losses (``surrogate``, ``value_function``, ``entropy``, ``approx_kl``,
+        ``clip_fraction``, ``cost_value_function``, ``cost_violation`` and per constraint
+        ``cost_violation_k`` (list)), ``learning_rate``, ``kappa``, ``skipped_updates`` and
+        ``rollout_finite`` (False: non-finite rollout data, the whole update was skipped)."""
+        cfg = self.cfg
+        self.kappa = penalty_weight(iteration, cfg.np3o_penalty_init, cfg.np3o_penalty_growth,
+                                    cfg.np3o_penalty_max)
+        k = self.cost_critic.num_costs
+        n_updates = cfg.num_learning_epochs * cfg.num_mini_batches
+        sums = torch.zeros(6 + k, device=self.device)
+        done, skipped = 0, 0
+        rollout_finite = bool(self.storage.all_finite())
+        if rollout_finite:
+            for mb in self.storage.mini_batches(cfg.num_mini_batches, cfg.num_learning_epochs):
+                loss, kl, stats = self._losses(mb)
+                self.optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                grad_norm = nn.utils.clip_grad_norm_(self.params, cfg.max_grad_norm)
+                loss_v, kl_v, gn_v = torch.stack([loss.detach(), kl, grad_norm]).tolist()
+                if not (math.isfinite(loss_v) and math.isfinite(gn_v)):
+                    skipped += 1
+                    self.optimizer.zero_grad(set_to_none=True)
+                    continue
+                if cfg.schedule == "adaptive":
+                    if kl_v > 2.0 * cfg.desired_kl:
+                        self.learning_rate = max(LR_MIN, self.learning_rate / 1.5)
+                    elif 0.0 < kl_v < 0.5 * cfg.desired_kl:
+                        self.learning_rate = min(LR_MAX, self.learning_rate * 1.5)
+                    for group in self.optimizer.param_groups:
+                        group["lr"] = self.learning_rate
+                self.optimizer.step()
+                sums += stats
+                done += 1
+        else:
+            skipped = n_updates
+        self.storage.clear()
+        means = (sums / max(done, 1)).tolist()
+        names = ("surrogate", "value_function", "entropy", "approx_kl", "clip_fraction",
+                 "cost_value_function")
+        out = dict(zip(names, means[:6]))
+        out["cost_violation_k"] = means[6:]
+        out["cost_violation"] = float(sum(means[6:]))
+        out.update(learning_rate=self.learning_rate, kappa=self.kappa, skipped_updates=skipped,
+                   rollout_finite=rollout_finite)
+        return out
+
+    # ------------------------------------------------------------------ state
+    def state_dict(self) -> dict:
+        return {"optimizer": self.optimizer.state_dict(), "learning_rate": self.learning_rate,
+                "kappa": self.kappa, "cat": self.cat.state_dict() if self.cat else None}
+
+    def load_state_dict(self, state: dict, load_optimizer: bool = True) -> None:
+        if load_optimizer:
+            self.optimizer.load_state_dict(state["optimizer"])
+            self.learning_rate = float(state["learning_rate"])
+            for group in self.optimizer.param_groups:
+                group["lr"] = self.learning_rate
+        self.kappa = float(state["kappa"])
+        if self.cat is not None and state.get("cat") is not None:
+            self.cat.load_state_dict(state["cat"])

@@ -1,0 +1,484 @@
+"""kernels/corridor.py against a NumPy reference and hand-worked cases (CPU Warp)."""
+
+import math
+
+import numpy as np
+import pytest
+import warp as wp
+
+wp.config.quiet = True
+wp.init()
+
+from corridorpush.config import CorridorConfig  # noqa: E402
+from corridorpush.kernels import corridor  # noqa: E402
+from corridorpush.state import allocate_sim_arrays  # noqa: E402
+from corridorpush.task_state import allocate_task_arrays  # noqa: E402
+
+TOL = 1e-5
+"""Absolute tolerance [m] of every comparison in this module (float32 kernels vs float64 NumPy)."""
+DEV = "cpu"
+S = 4  # corridors per sequence in these tests
+
+
+# ------------------------------------------------------------------------------ NumPy reference
+def np_push_direction(p_r, p_obj, p_goal, eps=1e-6):
+    g = p_goal - p_obj
+    if np.linalg.norm(g) > eps:
+        return g / np.linalg.norm(g)
+    r = p_obj - p_r
+    if np.linalg.norm(r) > eps:
+        return r / np.linalg.norm(r)
+    return np.array([1.0, 0.0])
+
+
+def np_corridor(p_r, p_obj, p_s, d, m):
+    """Bounding box of (p_r, p_obj, p_s) in the (d, d_perp) frame about p_obj, grown by m."""
+    dp = np.array([-d[1], d[0]])
+    pts = np.stack([p_r, p_obj, p_s]) - p_obj
+    u, v = pts @ d, pts @ dp
+    uv = np.array([[u.min() - m, v.min() - m], [u.max() + m, v.min() - m],
+                   [u.max() + m, v.max() + m], [u.min() - m, v.max() + m]])
+    return p_obj + uv[:, :1] * d + uv[:, 1:] * dp
+
+
+def np_normals(v, eps=1e-6):
+    """Outward unit normals of a CCW quad (4, 2) with the zero-length-edge fallbacks."""
+    e = np.roll(v, -1, axis=0) - v
+    out = np.zeros((4, 2))
+    square = np.array([[0, -1], [1, 0], [0, 1], [-1, 0]], float)
+    for i in range(4):
+        le, lp, ln = (np.linalg.norm(e[i]), np.linalg.norm(e[i - 1]),
+                      np.linalg.norm(e[(i + 1) % 4]))
+        if le > eps:
+            out[i] = np.array([e[i, 1], -e[i, 0]]) / le
+        elif lp > eps:
+            out[i] = e[i - 1] / lp
+        elif ln > eps:
+            out[i] = -e[(i + 1) % 4] / ln
+        else:
+            out[i] = square[i]
+    return out
+
+
+def np_edge_dist(v, pts):
+    """(P, 4) signed distances of points (P, 2) to the edges of quad v (4, 2)."""
+    n = np_normals(v)
+    return np.einsum("pkj,kj->pk", pts[:, None, :] - v[None], n)
+
+
+# ------------------------------------------------------------------------------ helpers
+@wp.kernel
+def build_corridor_probe(
+    p_r: wp.array(dtype=wp.vec2), p_obj: wp.array(dtype=wp.vec2), p_goal: wp.array(dtype=wp.vec2),
+    alpha: wp.array(dtype=float), margin: wp.array(dtype=float),
+    d_out: wp.array(dtype=wp.vec2), p_s_out: wp.array(dtype=wp.vec2),
+    vertices_out: wp.array2d(dtype=wp.vec2),
+):
+    """Runs the building wp.funcs of corridor.py on given inputs."""
+    i = wp.tid()
+    d = corridor.push_direction(p_r[i], p_obj[i], p_goal[i])
+    p_s = corridor.subgoal(p_obj[i], p_goal[i], alpha[i])
+    b = corridor.corridor_bounds(p_r[i], p_obj[i], p_s, d, margin[i])
+    for k in range(4):
+        vertices_out[i, k] = corridor.corridor_vertex(p_obj[i], d, b, k)
+    d_out[i] = d
+    p_s_out[i] = p_s
+
+
+def build(p_r, p_obj, p_goal, alpha, margin):
+    n = len(p_r)
+    arr = [wp.array(np.asarray(x, np.float32).reshape(n, 2), dtype=wp.vec2, device=DEV)
+           for x in (p_r, p_obj, p_goal)]
+    sc = [wp.array(np.asarray(x, np.float32).reshape(n), dtype=float, device=DEV)
+          for x in (alpha, margin)]
+    d = wp.zeros(n, dtype=wp.vec2, device=DEV)
+    ps = wp.zeros(n, dtype=wp.vec2, device=DEV)
+    v = wp.zeros((n, 4), dtype=wp.vec2, device=DEV)
+    wp.launch(build_corridor_probe, dim=n, inputs=arr + sc, outputs=[d, ps, v], device=DEV)
+    return d.numpy(), ps.numpy(), v.numpy()
+
+
+def arrays(n):
+    sim = allocate_sim_arrays(n, DEV)
+    task = allocate_task_arrays(n, S, 2, 19, 5, DEV)
+    return sim, task
+
+
+def set_points(sim, task, corr, robot, box, goal):
+    """Write corridor (n, 4, 2), robot / box / local goal (n, 2) into the arrays."""
+    n = len(robot)
+    pos = np.zeros((n, 3), np.float32)
+    pos[:, :2] = robot
+    sim.base_pos.assign(pos)
+    pos = np.zeros((n, 3), np.float32)
+    pos[:, :2] = box
+    sim.box_pos.assign(pos)
+    task.corridor.assign(np.asarray(corr, np.float32))
+    task.local_goal.assign(np.asarray(goal, np.float32))
+
+
+def geometry(corr, robot, box, goal):
+    n = len(robot)
+    sim, task = arrays(n)
+    set_points(sim, task, corr, robot, box, goal)
+    corridor.launch_geometry(sim, task)
+    return (task.edge_dist.numpy(), task.edge_normal.numpy(), task.robot_inside.numpy(),
+            task.box_inside.numpy())
+
+
+def rect(center, yaw, half_len, half_wid):
+    """CCW rectangle, vertex 0 rear-right of its x-axis."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    d, dp = np.array([c, s]), np.array([-s, c])
+    uv = [(-half_len, -half_wid), (half_len, -half_wid), (half_len, half_wid),
+          (-half_len, half_wid)]
+    return np.array([center + u * d + v * dp for u, v in uv])
+
+
+# ------------------------------------------------------------------------------ construction
+def test_build_matches_numpy_random():
+    rng = np.random.default_rng(0)
+    n = 64
+    p_r, p_obj, p_goal = (rng.uniform(-4, 4, (n, 2)) for _ in range(3))
+    alpha, margin = rng.uniform(0.1, 1.0, n), rng.uniform(0.0, 0.6, n)
+    d, ps, v = build(p_r, p_obj, p_goal, alpha, margin)
+    for i in range(n):
+        d_ref = np_push_direction(p_r[i], p_obj[i], p_goal[i])
+        ps_ref = p_obj[i] + alpha[i] * (p_goal[i] - p_obj[i])
+        np.testing.assert_allclose(d[i], d_ref, atol=TOL)
+        np.testing.assert_allclose(ps[i], ps_ref, atol=TOL)
+        np.testing.assert_allclose(v[i], np_corridor(p_r[i], p_obj[i], ps_ref, d_ref, margin[i]),
+                                   atol=TOL)
+
+
+def test_build_hand_axis_aligned():
+    # robot (0,0), box (1,0), goal (3,0), alpha 0.5 -> p_s = (2,0); d = (1,0), d_perp = (0,1).
+    # About p_obj: u = (-1, 0, 1), v = (0, 0, 0); margin 0.5 -> u in [-1.5, 1.5], v in [-0.5, 0.5]
+    # vertices = (1,0) + (u, v): (-0.5,-0.5), (2.5,-0.5), (2.5,0.5), (-0.5,0.5)
+    d, ps, v = build([[0, 0]], [[1, 0]], [[3, 0]], [0.5], [0.5])
+    np.testing.assert_allclose(d[0], [1, 0], atol=TOL)
+    np.testing.assert_allclose(ps[0], [2, 0], atol=TOL)
+    np.testing.assert_allclose(v[0], [[-0.5, -0.5], [2.5, -0.5], [2.5, 0.5], [-0.5, 0.5]],
+                               atol=TOL)
+
+
+def test_build_hand_rotated_90():
+    # robot (0,0), box (0,1), goal (0,3): d = (0,1), d_perp = (-1,0); alpha 0.5 -> p_s = (0,2).
+    # u = (-1, 0, 1), v = 0; margin 0.5 -> v0 = (0,1) - 1.5 (0,1) - 0.5 (-1,0) = (0.5, -0.5),
+    # v1 = (0,1) + 1.5 (0,1) - 0.5 (-1,0) = (0.5, 2.5), v2 = (-0.5, 2.5), v3 = (-0.5, -0.5)
+    _, _, v = build([[0, 0]], [[0, 1]], [[0, 3]], [0.5], [0.5])
+    np.testing.assert_allclose(v[0], [[0.5, -0.5], [0.5, 2.5], [-0.5, 2.5], [-0.5, -0.5]],
+                               atol=TOL)
+
+
+def test_build_hand_robot_off_axis():
+    # robot (-1, 1), box (0,0), goal (2,0), alpha 1 -> p_s = (2,0); d = (1,0).
+    # u = (-1, 0, 2), v = (1, 0, 0); margin 0.25 -> u in [-1.25, 2.25], v in [-0.25, 1.25]
+    _, _, v = build([[-1, 1]], [[0, 0]], [[2, 0]], [1.0], [0.25])
+    np.testing.assert_allclose(v[0], [[-1.25, -0.25], [2.25, -0.25], [2.25, 1.25],
+                                      [-1.25, 1.25]], atol=TOL)
+
+
+def test_degenerate_object_at_goal():
+    # box at the goal: d = unit(p_obj - p_r) = unit((3,4) - (0,0)) = (0.6, 0.8)
+    d, ps, _ = build([[0, 0]], [[3, 4]], [[3, 4]], [0.7], [0.3])
+    np.testing.assert_allclose(d[0], [0.6, 0.8], atol=TOL)
+    np.testing.assert_allclose(ps[0], [3, 4], atol=TOL)
+    # box at the goal and robot at the box: d = +x; corridor = square of half-size m about p_obj
+    d, _, v = build([[1, 1]], [[1, 1]], [[1, 1]], [0.7], [0.3])
+    np.testing.assert_allclose(d[0], [1, 0], atol=TOL)
+    np.testing.assert_allclose(v[0], [[0.7, 0.7], [1.3, 0.7], [1.3, 1.3], [0.7, 1.3]], atol=TOL)
+
+
+def test_zero_margin_collinear_gives_segment_with_defined_normals():
+    # robot (0,0), box (1,1), goal (3,3), alpha 0.5 -> p_s = (2,2); all on the line y = x and
+    # margin 0: the corridor is the segment (0,0)-(2,2): v0 = v3 = (0,0), v1 = v2 = (2,2).
+    _, _, v = build([[0, 0]], [[1, 1]], [[3, 3]], [0.5], [0.0])
+    np.testing.assert_allclose(v[0], [[0, 0], [2, 2], [2, 2], [0, 0]], atol=TOL)
+    s = 1 / math.sqrt(2)
+    # edges 1 and 3 have zero length: normal of edge 1 = unit(e_0) = d = (s, s); of edge 3 =
+    # unit(e_2) = -d. Edges 0 and 2: -d_perp = (s, -s) and d_perp = (-s, s).
+    robot, box, goal = [[0, 0]], [[1, 1]], [[1.5, 1.5]]
+    dist, normal, r_in, b_in = geometry(v, robot, box, goal)
+    np.testing.assert_allclose(normal[0], [[s, -s], [s, s], [-s, s], [-s, -s]], atol=TOL)
+    np.testing.assert_allclose(normal[0], np_normals(v[0].astype(float)), atol=TOL)
+    # box (1,1): d_0 = d_2 = 0 (on the segment), d_1 = ((1,1)-(2,2)).(s,s) = -2s = -1.414,
+    # d_3 = ((1,1)-(0,0)).(-s,-s) = -1.414
+    np.testing.assert_allclose(dist[0, 1], [0, -2 * s, 0, -2 * s], atol=TOL)
+    assert r_in[0] == 1.0 and b_in[0] == 1.0
+
+
+def test_zero_margin_points_on_boundary_are_inside():
+    rng = np.random.default_rng(1)
+    n = 16
+    p_r, p_obj, p_goal = (rng.uniform(-3, 3, (n, 2)) for _ in range(3))
+    alpha = rng.uniform(0.1, 1.0, n)
+    _, ps, v = build(p_r, p_obj, p_goal, alpha, np.zeros(n))
+    dist, _, r_in, b_in = geometry(v, p_r, p_obj, ps)
+    # every reference point lies inside or on the zero-margin box, and one of them on each edge
+    assert np.all(r_in == 1.0) and np.all(b_in == 1.0)
+    assert np.all(dist.max(axis=1) > -TOL)
+    assert np.all(dist <= TOL)
+
+
+# ------------------------------------------------------------------------------ geometry
+def test_geometry_matches_numpy_random():
+    rng = np.random.default_rng(2)
+    n = 48
+    corr = []
+    for i in range(n):
+        if i % 2 == 0:  # rotated rectangles
+            corr.append(rect(rng.uniform(-2, 2, 2), rng.uniform(-math.pi, math.pi),
+                             rng.uniform(0.3, 3), rng.uniform(0.2, 1.5)))
+        else:  # general convex quads: 4 increasing angles on a circle
+            a = np.sort(rng.uniform(0, 2 * math.pi, 4))
+            r = rng.uniform(0.5, 3)
+            corr.append(rng.uniform(-2, 2, 2) + r * np.stack([np.cos(a), np.sin(a)], 1))
+    corr = np.array(corr)
+    robot, box, goal = (rng.uniform(-4, 4, (n, 2)) for _ in range(3))
+    dist, normal, r_in, b_in = geometry(corr, robot, box, goal)
+    for i in range(n):
+        c = corr[i].astype(np.float32).astype(float)
+        ref = np_edge_dist(c, np.stack([robot[i], box[i], goal[i]]))
+        np.testing.assert_allclose(dist[i], ref, atol=TOL)
+        np.testing.assert_allclose(normal[i], np_normals(c), atol=TOL)
+        for flag, row in ((r_in[i], ref[0]), (b_in[i], ref[1])):
+            if abs(row.max()) > 1e-3:  # away from the boundary the flags must agree exactly
+                assert flag == float(row.max() <= 0)
+    assert 0 < r_in.sum() < n  # the draw holds points inside and outside
+
+
+def test_geometry_hand_rotated_45():
+    # square of side sqrt(2) rotated 45 deg: (1,0), (2,1), (1,2), (0,1), CCW.
+    # edge 0: e = (1,1), n = (1,-1)/sqrt2. robot (1.5, 0.5) = midpoint of edge 0 -> d_0 = 0: inside.
+    # box (1,1) centre: d_i = -1/sqrt2 = -0.7071 for every edge. goal (2,0):
+    # d_0 = ((2,0)-(1,0)).(1,-1)/sqrt2 = 0.7071 > 0: outside.
+    corr = [[[1, 0], [2, 1], [1, 2], [0, 1]]]
+    dist, normal, r_in, b_in = geometry(corr, [[1.5, 0.5]], [[1, 1]], [[2, 0]])
+    s = 1 / math.sqrt(2)
+    np.testing.assert_allclose(normal[0], [[s, -s], [s, s], [-s, s], [-s, -s]], atol=TOL)
+    np.testing.assert_allclose(dist[0, 1], [-s] * 4, atol=TOL)
+    assert abs(dist[0, 0, 0]) < TOL
+    np.testing.assert_allclose(dist[0, 2, 0], s, atol=TOL)
+    assert r_in[0] == 1.0 and b_in[0] == 1.0
+
+
+def test_points_on_edges_and_vertices_of_rotated_corridors_are_inside():
+    rng = np.random.default_rng(3)
+    n = 32
+    corr = np.array([rect(rng.uniform(-2, 2, 2), rng.uniform(-math.pi, math.pi),
+                          rng.uniform(0.5, 3), rng.uniform(0.3, 1)) for _ in range(n)])
+    k = rng.integers(0, 4, n)
+    t = rng.uniform(0, 1, n)
+    a, b = corr[np.arange(n), k], corr[np.arange(n), (k + 1) % 4]
+    on_edge = a + t[:, None] * (b - a)
+    vertex = corr[np.arange(n), rng.integers(0, 4, n)]
+    _, _, r_in, b_in = geometry(corr, on_edge, vertex, on_edge)
+    assert np.all(r_in == 1.0) and np.all(b_in == 1.0)
+    # 1 mm outward of the edge is outside
+    n_out = np.array([np_normals(c)[j] for c, j in zip(corr, k)])
+    _, _, r_in, _ = geometry(corr, on_edge + 1e-3 * n_out, vertex, on_edge)
+    assert np.all(r_in == 0.0)
+
+
+def test_very_long_corridor():
+    # robot (0,0), box (1,0), goal (100,0), alpha 1, margin 0.3: about p_obj u = (-1, 0, 99),
+    # so u in [-1.3, 99.3], v in [-0.3, 0.3]; world x = 1 + u in [-0.3, 100.3]
+    _, _, v = build([[0, 0]], [[1, 0]], [[100, 0]], [1.0], [0.3])
+    np.testing.assert_allclose(v[0], [[-0.3, -0.3], [100.3, -0.3], [100.3, 0.3], [-0.3, 0.3]],
+                               atol=TOL)  # float32 spacing at 100 m is 7.6e-6 m
+    # 1 cm short of the far end: inside (d_1 = -0.01); 1 cm beyond: outside (d_1 = +0.01)
+    dist, _, r_in, b_in = geometry(v, [[100.29, 0.0]], [[100.31, 0.0]], [[50.0, 0.29]])
+    np.testing.assert_allclose(dist[0, 0, 1], -0.01, atol=1e-4)
+    np.testing.assert_allclose(dist[0, 1, 1], 0.01, atol=1e-4)
+    assert r_in[0] == 1.0 and b_in[0] == 0.0
+    np.testing.assert_allclose(dist[0, 2, 2], -0.01, atol=1e-4)
+
+
+def test_nan_position_is_outside():
+    corr = [rect(np.zeros(2), 0.0, 1.0, 1.0)]
+    _, _, r_in, b_in = geometry(corr, [[np.nan, 0.0]], [[0.0, 0.0]], [[0.0, 0.0]])
+    assert r_in[0] == 0.0 and b_in[0] == 1.0
+
+
+def test_goal_flags_match_numpy_and_hand_case():
+    rng = np.random.default_rng(4)
+    n = 40
+    sim, task = arrays(n)
+    box = rng.uniform(-1, 1, (n, 2))
+    local, final = rng.uniform(-1, 1, (n, 2)), rng.uniform(-1, 1, (n, 2))
+    # hand case env 0: box (0,0), local goal (0.3, 0.4) at distance 0.5, tolerance 0.5: reached
+    # (boundary counts); final goal (0.6, 0.8) at distance 1.0: not reached
+    box[0], local[0], final[0] = (0, 0), (0.3, 0.4), (0.6, 0.8)
+    set_points(sim, task, np.zeros((n, 4, 2)), np.zeros((n, 2)), box, local)
+    task.final_goal.assign(final.astype(np.float32))
+    cfg = CorridorConfig(goal_tolerance=0.5)
+    corridor.launch_goal_flags(cfg, sim, task)
+    b32 = box.astype(np.float32)
+    ref_l = np.linalg.norm(local.astype(np.float32) - b32, axis=1) <= 0.5
+    ref_f = np.linalg.norm(final.astype(np.float32) - b32, axis=1) <= 0.5
+    np.testing.assert_array_equal(task.goal_reached.numpy()[1:], ref_l[1:])
+    np.testing.assert_array_equal(task.final_reached.numpy(), ref_f)
+    assert task.goal_reached.numpy()[0] == 1 and task.final_reached.numpy()[0] == 0
+
+
+# ------------------------------------------------------------------------------ reset / resample
+def training_setup(n, seed=0, zeta=0.25, margin=(0.2, 0.6)):
+    rng = np.random.default_rng(seed)
+    sim, task = arrays(n)
+    robot, box, goal = rng.uniform(-3, 3, (n, 2)), rng.uniform(-3, 3, (n, 2)), rng.uniform(
+        -3, 3, (n, 2))
+    set_points(sim, task, np.zeros((n, 4, 2)), robot, box, np.zeros((n, 2)))
+    task.final_goal.assign(goal.astype(np.float32))
+    task.zeta.assign(np.array([zeta], np.float32))
+    task.margin_range.assign(np.array(margin, np.float32))
+    return sim, task, robot.astype(np.float32), box.astype(np.float32), goal.astype(np.float32)
+
+
+def recover_alpha_margin(task, robot, box, goal, i):
+    lg = task.local_goal.numpy()[i].astype(float)
+    g = goal[i] - box[i]
+    alpha = float(np.dot(lg - box[i], g) / np.dot(g, g))
+    c = task.corridor.numpy()[i].astype(float)
+    # each edge lies exactly m outside the extreme reference point: m_i = -max_p d_i(p)
+    m = -np_edge_dist(c, np.stack([robot[i], box[i], lg])).max(axis=0)
+    return alpha, m, lg, c
+
+
+def test_reset_corridor_training_matches_numpy():
+    n = 64
+    sim, task, robot, box, goal = training_setup(n)
+    mask = np.ones(n, np.int32)
+    mask[5] = 0
+    cfg = CorridorConfig(goal_tolerance=0.05)
+    corridor.launch_reset_corridor(cfg, 7, sim, task, wp.array(mask, dtype=int, device=DEV))
+    alphas = []
+    for i in range(n):
+        if i == 5:
+            assert np.all(task.corridor.numpy()[i] == 0)  # not in the mask: untouched
+            continue
+        alpha, m, lg, c = recover_alpha_margin(task, robot, box, goal, i)
+        alphas.append(alpha)
+        assert 0.25 - TOL <= alpha <= 1 + TOL  # U[0.5 - zeta, 1], zeta = 0.25
+        np.testing.assert_allclose(lg, box[i] + alpha * (goal[i] - box[i]), atol=TOL)
+        np.testing.assert_allclose(m, m[0], atol=TOL)  # one margin for all four edges
+        assert 0.2 - TOL <= m[0] <= 0.6 + TOL
+        d = np_push_direction(robot[i], box[i], goal[i])
+        np.testing.assert_allclose(c, np_corridor(robot[i], box[i], lg, d, m[0]), atol=TOL)
+        np.testing.assert_allclose(task.seq_vertices.numpy()[i, 0], c, atol=0)
+        np.testing.assert_allclose(task.seq_goals.numpy()[i, 0], lg, atol=0)
+    assert np.all(task.seq_index.numpy() == 0) and np.all(task.seq_len.numpy() == 1)
+    assert np.ptp(alphas) > 0.3  # alpha is drawn per env, not one value for all
+    # reproducible: same seed and counter -> same corridors; another counter -> others
+    first = task.corridor.numpy().copy()
+    corridor.launch_reset_corridor(cfg, 7, sim, task, wp.array(mask, dtype=int, device=DEV))
+    np.testing.assert_array_equal(task.corridor.numpy(), first)
+    sim.rng_counter.assign(np.array([1], np.int32))
+    corridor.launch_reset_corridor(cfg, 7, sim, task, wp.array(mask, dtype=int, device=DEV))
+    assert not np.allclose(task.corridor.numpy()[0], first[0])
+
+
+def test_reset_box_near_final_goal_uses_final_goal():
+    # box (1,0), final goal (1.1, 0): 0.1 m <= tolerance 0.25 -> local goal = final goal exactly
+    sim, task = arrays(1)
+    set_points(sim, task, np.zeros((1, 4, 2)), [[0, 0]], [[1, 0]], [[0, 0]])
+    task.final_goal.assign(np.array([[1.1, 0]], np.float32))
+    task.margin_range.assign(np.array([0.5, 0.5], np.float32))
+    corridor.launch_reset_corridor(CorridorConfig(), 0, sim, task,
+                                   wp.array([1], dtype=int, device=DEV))
+    np.testing.assert_array_equal(task.local_goal.numpy()[0], task.final_goal.numpy()[0])
+    # d = (1,0); u = (-1, 0, 0.1), v = 0; m = 0.5: u in [-1.5, 0.6], v in [-0.5, 0.5] about (1,0)
+    np.testing.assert_allclose(task.corridor.numpy()[0],
+                               [[-0.5, -0.5], [1.6, -0.5], [1.6, 0.5], [-0.5, 0.5]], atol=TOL)
+
+
+def external_setup():
+    """2 external envs with a 3-corridor sequence: corridor k = unit square shifted by k in x,
+    local goal k = (k + 0.5, 0.5)."""
+    sim, task = arrays(2)
+    seq = np.zeros((2, S, 4, 2), np.float32)
+    goals = np.zeros((2, S, 2), np.float32)
+    for k in range(3):
+        seq[:, k] = rect(np.array([k + 0.5, 0.5]), 0.0, 0.5, 0.5)
+        goals[:, k] = (k + 0.5, 0.5)
+    task.seq_vertices.assign(seq)
+    task.seq_goals.assign(goals)
+    task.seq_len.assign(np.array([3, 3], np.int32))
+    task.external.assign(np.array([1, 1], np.int32))
+    task.final_goal.assign(goals[:, 2])
+    corridor.launch_reset_corridor(CorridorConfig(), 0, sim, task,
+                                   wp.array([1, 1], dtype=int, device=DEV))
+    return sim, task, seq, goals
+
+
+def test_external_reset_copies_first_corridor_and_advance():
+    sim, task, seq, goals = external_setup()
+    np.testing.assert_array_equal(task.corridor.numpy(), seq[:, 0])
+    np.testing.assert_array_equal(task.local_goal.numpy(), goals[:, 0])
+    cfg = CorridorConfig()
+    # env 0 reached, env 1 reached but done (reset this step): only env 0 advances
+    task.goal_reached.assign(np.array([1, 1], np.int32))
+    task.done.assign(np.array([0, 1], np.int32))
+    corridor.launch_resample_corridor(cfg, 0, sim, task)
+    np.testing.assert_array_equal(task.seq_index.numpy(), [1, 0])
+    np.testing.assert_array_equal(task.corridor.numpy()[0], seq[0, 1])
+    np.testing.assert_array_equal(task.local_goal.numpy()[0], goals[0, 1])
+    np.testing.assert_array_equal(task.corridor.numpy()[1], seq[1, 0])
+    # env 0 twice more: index 2 (the last), then it stays at 2
+    task.done.assign(np.array([0, 0], np.int32))
+    task.goal_reached.assign(np.array([1, 0], np.int32))
+    corridor.launch_resample_corridor(cfg, 0, sim, task)
+    corridor.launch_resample_corridor(cfg, 0, sim, task)
+    np.testing.assert_array_equal(task.seq_index.numpy(), [2, 0])
+    np.testing.assert_array_equal(task.local_goal.numpy()[0], goals[0, 2])
+    # a reset returns to corridor 0
+    corridor.launch_reset_corridor(cfg, 0, sim, task, wp.array([1, 0], dtype=int, device=DEV))
+    np.testing.assert_array_equal(task.seq_index.numpy(), [0, 0])
+    np.testing.assert_array_equal(task.corridor.numpy()[0], seq[0, 0])
+
+
+def test_training_resample_rules():
+    n = 5
+    sim, task, robot, box, goal = training_setup(n, seed=5, zeta=0.0, margin=(0.3, 0.3))
+    cfg = CorridorConfig(goal_tolerance=0.25)
+    corridor.launch_reset_corridor(cfg, 0, sim, task, wp.array(np.ones(n, np.int32), dtype=int,
+                                                                  device=DEV))
+    # env 0: reached -> new corridor; env 1: not reached; env 2: reached but done;
+    # env 3: the local goal already is the final goal -> kept; env 4: box within tolerance of the
+    # final goal -> the new local goal is the final goal
+    lg = task.local_goal.numpy()
+    lg[3] = goal[3]
+    task.local_goal.assign(lg)
+    b = np.zeros((n, 3), np.float32)
+    b[:, :2] = box
+    b[4, :2] = goal[4] + np.array([0.1, 0.0], np.float32)
+    sim.box_pos.assign(b)
+    before_c, before_g = task.corridor.numpy().copy(), task.local_goal.numpy().copy()
+    task.goal_reached.assign(np.array([1, 0, 1, 1, 1], np.int32))
+    task.done.assign(np.array([0, 0, 1, 0, 0], np.int32))
+    sim.rng_counter.assign(np.array([9], np.int32))
+    corridor.launch_resample_corridor(cfg, 0, sim, task)
+    c, g = task.corridor.numpy(), task.local_goal.numpy()
+    assert not np.allclose(c[0], before_c[0])
+    for i in (1, 2, 3):
+        np.testing.assert_array_equal(c[i], before_c[i])
+        np.testing.assert_array_equal(g[i], before_g[i])
+    np.testing.assert_array_equal(g[4], goal[4])
+    # resample_on_reach off: training envs keep their corridor
+    before_c = c.copy()
+    sim.rng_counter.assign(np.array([10], np.int32))
+    corridor.launch_resample_corridor(CorridorConfig(resample_on_reach=False), 0, sim, task)
+    np.testing.assert_array_equal(task.corridor.numpy(), before_c)
+
+
+@pytest.mark.parametrize("zeta", [0.4, 0.0])
+def test_alpha_follows_zeta(zeta):
+    n = 256
+    sim, task, robot, box, goal = training_setup(n, seed=6, zeta=zeta)
+    corridor.launch_reset_corridor(CorridorConfig(goal_tolerance=0.01), 3, sim, task,
+                                   wp.array(np.ones(n, np.int32), dtype=int, device=DEV))
+    a = np.array([recover_alpha_margin(task, robot, box, goal, i)[0] for i in range(n)])
+    lo = 0.5 - zeta
+    assert a.min() >= lo - TOL and a.max() <= 1 + TOL
+    # U[lo, 1]: mean (lo + 1) / 2, std (1 - lo) / sqrt(12); 5 standard errors
+    assert abs(a.mean() - (lo + 1) / 2) < 5 * (1 - lo) / math.sqrt(12 * n)

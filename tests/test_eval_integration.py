@@ -1,0 +1,63 @@
+"""``corridorpush evaluate`` and ``corridorpush play`` through the real Sim (CPU Warp, flat terrain,
+zero policy, 4 envs, half-second episodes). Skipped until corridorpush/sim.py exists.
+
+Both runs use 4 envs so MuJoCo Warp compiles its per-world-count kernel once."""
+
+import json
+
+import numpy as np
+import pytest
+
+pytest.importorskip("corridorpush.sim")
+
+from corridorpush.evaluation import cli, harness, missions, usd  # noqa: E402
+
+N = 4  # 1 trial x 2 sizes x 2 levels, and 4 mission repeats
+FOOT_TOL = 0.005  # [m]: the Go2 foot sphere sits 2 mm behind the calf axis (go2_facts.json)
+
+
+def test_evaluate_real_sim(tmp_path):
+    out = tmp_path / "eval"
+    cli.main(["evaluate", "--policy", "zero", "--trials", "1", "--sizes", "0.3", "0.5",
+              "--levels", "1", "2", "--terrain", "flat", "--override", "episode_length_s=0.5",
+              "--out", str(out), "--plot", "--plot-per-cell", "1", "--compare-paper"])
+    data = json.loads((out / "results.json").read_text())["models"]["full"]
+    assert data["meta"]["steps"] == 25 and data["meta"]["num_envs"] == N
+    trials = data["trials"]
+    assert len(trials) == N and len(data["cells"]) == 4
+    for t in trials:
+        # standing still for 0.5 s: the box stays >= 1 m from its goal, robot and box stay in C0
+        assert t["trial_steps"] == 25 and not t["arrived"] and not t["success"]
+        assert t["final_dist"] > 0.75 and t["max_seq_index"] == 0
+        assert t["violation_steps"] == 0 and not t["fell"]
+        # the Sim placed robot and box where the trial put them (checked in harness too)
+    assert "(93.0)" in (out / "table.md").read_text()
+    assert len(list((out / "plots").glob("*.png"))) == 5
+
+
+def test_play_real_sim(tmp_path):
+    out = tmp_path / "play"
+    cli.main(["play", "--mission", "straight_gap", "--policy", "zero", "--repeats", str(N),
+              "--episode-s", "0.5", "--out", str(out), "--usd"])
+    data = json.loads((out / "straight_gap_full_result.json").read_text())
+    assert len(data["runs"]) == N
+    for r in data["runs"]:
+        assert r["trial_steps"] == 25 and not r["arrived"]
+        assert r["obstacle_contact_steps"] == 0 and r["violation_steps"] == 0
+    m = missions.load_mission("straight_gap")
+    assert np.allclose(data["corridors"], m.plan().corridors)
+    assert (out / "straight_gap_full.usda").stat().st_size > 10_000
+    assert (out / "straight_gap_full.png").stat().st_size > 10_000
+
+
+def test_usd_leg_kinematics_match_sim_feet():
+    """The USD legs come from joint angles through usd.leg_points; the Sim's foot centres agree."""
+    cfg = harness.eval_config("full", "flat")
+    sim = harness.make_sim(cfg, N, "cpu", 1)
+    traj = harness.rollout(sim, harness.random_policy(N, seed=1), 20, detail_ids=[0, 3])
+    d = traj.detail
+    fk = usd.quat_rotate(d["base_quat"][-1][:, None, :].astype(np.float64),
+                         usd.leg_points(d["joint_pos"][-1])[:, :, 3]) + d["base_pos"][-1][:, None]
+    feet = sim.state.foot_pos.numpy()[[0, 3]]
+    assert np.abs(fk - feet).max() < FOOT_TOL
+    assert traj.box_size0 is not None and (traj.box_size0 > 0).all()

@@ -1,0 +1,201 @@
+"""Table XI trial generation (protocol.py) and the batch evaluation (harness.py, cli evaluate)
+against the Sim-shaped stand-in."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from corridorpush.evaluation import cli, harness, protocol
+from corridorpush.evaluation.planner import edge_distances, is_ccw_convex, points_inside
+from eval_stub_sim import factory
+
+TOL = 1e-9  # protocol tolerance [m]: float64 geometry throughout
+
+
+def test_trial_geometry_holds_for_every_trial():
+    ts = protocol.make_trials((0.3, 0.5), (1, 2), 60, seed=3)
+    assert len(ts) == 240 and ts.cells == [(0.3, 1), (0.3, 2), (0.5, 1), (0.5, 2)]
+    np.testing.assert_array_equal(np.bincount(ts.cell), [60] * 4)
+    robot, box, goal = ts.robot_pose[:, :2], ts.box_pos, ts.goal
+    np.testing.assert_allclose(np.linalg.norm(box - robot, axis=1), 1.5, atol=TOL)
+    d = np.linalg.norm(goal - box, axis=1)
+    assert d.min() >= 1.0 - TOL and d.max() <= 4.0 + TOL
+    # centred: the middle of the bounding box of robot, box and goal is the env origin
+    pts = np.stack([robot, box, goal], 1)
+    np.testing.assert_allclose(pts.min(1) + pts.max(1), 0.0, atol=1e-9)
+    for i in range(len(ts)):
+        c0, size = ts.corridors[i, 0], ts.size[i]
+        assert is_ccw_convex(c0) and is_ccw_convex(ts.corridors[i, 1])
+        # robot and box at least Size inside every edge of C0
+        assert edge_distances(robot[i], c0).max() <= -size + 1e-9
+        assert edge_distances(box[i], c0).max() <= -size + 1e-9
+        assert bool(points_inside(goal[i], c0)) == bool(ts.goal_inside[i])
+        if ts.goal_inside[i]:
+            assert ts.seq_len[i] == 1 and np.allclose(ts.local_goals[i, 0], goal[i])
+            continue
+        assert ts.seq_len[i] == 2
+        g0, c1 = ts.local_goals[i, 0], ts.corridors[i, 1]
+        # g0 is box_half = 0.3 m inside C0 (C0 is >= 2 Size + 1.5 m wide along one axis, but its
+        # narrow side may be < 0.6 m: then g0 sits on that side's middle line)
+        assert edge_distances(g0, c0).max() <= -min(0.3, size) + 1e-9
+        # g0 and the goal are at least Size inside C1: the chain overlaps around g0
+        assert edge_distances(g0, c1).max() <= -size + 1e-9
+        assert edge_distances(goal[i], c1).max() <= -size + 1e-9
+        np.testing.assert_allclose(ts.local_goals[i, 1], goal[i], atol=TOL)
+
+
+def test_nearest_inside_hand_cases():
+    ext = (0.0, 4.0, 0.0, 2.0)  # [0, 4] x [0, 2] in the x-axis frame
+    # (6, 1): clamp x to [0.3, 3.7] -> 3.7, y 1 stays
+    np.testing.assert_allclose(protocol.nearest_inside(ext, (1, 0), np.array([6.0, 1.0]), 0.3),
+                               [3.7, 1.0], atol=TOL)
+    np.testing.assert_allclose(protocol.nearest_inside(ext, (1, 0), np.array([-1.0, -1.0]), 0.3),
+                               [0.3, 0.3], atol=TOL)
+    # the y side is 2 m; an inset of 1.5 leaves [1.5, 0.5]: empty, so the middle 1.0
+    np.testing.assert_allclose(protocol.nearest_inside(ext, (1, 0), np.array([2.0, 5.0]), 1.5),
+                               [2.0, 1.0], atol=TOL)
+    # frame rotated by 90 deg: axis d = +y, n = -x; point (-1, 6) -> a = 6, b = 1
+    # clamp a to [0.3, 3.7] = 3.7, b stays 1 -> 3.7 d + 1 n = (-1, 3.7)
+    np.testing.assert_allclose(protocol.nearest_inside(ext, (0, 1), np.array([-1.0, 6.0]), 0.3),
+                               [-1.0, 3.7], atol=TOL)
+
+
+def test_level_goal_ratio_within_sampling_error():
+    n = 1500
+    ts = protocol.make_trials((0.4,), (1, 2), n, seed=11)
+    for level, p in ((1, 0.95), (2, 0.10)):
+        share = ts.goal_inside[ts.level == level].mean()
+        # 4 standard errors of a binomial share: p = 0.95 -> 0.0225, p = 0.10 -> 0.031
+        assert abs(share - p) <= 4 * math.sqrt(p * (1 - p) / n), (level, share)
+
+
+def test_seeded_and_bad_input():
+    a = protocol.make_trials((0.3,), (1,), 10, seed=5)
+    b = protocol.make_trials((0.3,), (1,), 10, seed=5)
+    c = protocol.make_trials((0.3,), (1,), 10, seed=6)
+    np.testing.assert_array_equal(a.corridors, b.corridors)
+    assert not np.allclose(a.goal, c.goal)
+    with pytest.raises(ValueError, match="levels"):
+        protocol.make_trials((0.3,), (3,), 10)
+    with pytest.raises(ValueError, match="trials"):
+        protocol.make_trials((0.3,), (1,), 0)
+    with pytest.raises(ValueError, match=r"sizes\[\]"):
+        protocol.make_trials((-0.1,), (1,), 3)
+    with pytest.raises(ValueError, match="goal_distance"):
+        protocol.make_trials((0.3,), (1,), 3, goal_distance=(2.0, 1.0))
+    groups = protocol.task_groups(protocol.make_trials((0.3,), (2,), 30, seed=1))
+    assert [g[1].shape[1] for g in groups] == sorted(g[1].shape[1] for g in groups)
+    assert sum(len(g[0]) for g in groups) == 30 and all(g[1].shape[2:] == (4, 2) for g in groups)
+
+
+def _oracle(sim, k):
+    """Push the box along box spawn -> local goals at 0.05 m per step; robot on the box."""
+    n = sim.num_envs
+    out = np.zeros((n, 2))
+    for e in range(n):
+        sl = int(sim.task_view["seq_len"][e])
+        way = np.concatenate([sim.spawn_box[e][None], sim.goals[e, :sl]])
+        s = 0.05 * k[e]
+        for a, b in zip(way[:-1], way[1:]):
+            seg = np.linalg.norm(b - a)
+            if s <= seg:
+                out[e] = a + (b - a) * s / max(seg, 1e-12)
+                break
+            s -= seg
+        else:
+            out[e] = way[-1]
+    return out, out, np.zeros(n, bool), np.zeros(n)
+
+
+def test_evaluate_one_batch_and_oracle_succeeds():
+    """An oracle that follows the corridor sequence succeeds in every trial: the protocol's
+    corridors and local goals are consistent with the Sim's switching rule."""
+    held = []
+    cfg = harness.eval_config("full", "flat")
+    res = harness.evaluate(harness.zero_policy(40), cfg, (0.3, 0.5), (1, 2), 10, seed=2,
+                           episode_s=4.0, sim_factory=factory(_oracle, held))
+    sim = held[0]
+    assert sim.num_envs == 40 and len(held) == 1           # one batch for all cells
+    assert sim.cfg.episode_length_s > 4.0                  # no time-out inside the horizon
+    assert sorted(np.concatenate(sim.set_task_calls).tolist()) == list(range(40))
+    assert res.trajectories.steps == 200                    # 4 s / 0.02 s
+    assert [(c["size"], c["level"], c["n"]) for c in res.cells] == \
+        [(0.3, 1, 10), (0.3, 2, 10), (0.5, 1, 10), (0.5, 2, 10)]
+    assert res.outcomes.success.all() and res.outcomes.violation_steps.sum() == 0
+    two = res.trials.seq_len == 2
+    assert two.any() and (res.outcomes.max_seq_index[two] == 1).all()
+    # time: path length / (0.05 m per 0.02 s) up to the tolerance, so below length / 2.5 m/s
+    length = np.linalg.norm(res.trials.local_goals[:, 0] - res.trials.box_pos, axis=1) + \
+        np.where(two, np.linalg.norm(res.trials.goal - res.trials.local_goals[:, 0], axis=1), 0)
+    assert (res.outcomes.first_arrival_time <= length / 2.5 + 1e-6).all()
+    # a still robot and box: no arrival (goals are >= 1 m away), spawn inside: no violation
+    res0 = harness.evaluate(harness.zero_policy(40), cfg, (0.3, 0.5), (1, 2), 10, seed=2,
+                            episode_s=1.0, sim_factory=factory(None))
+    assert not res0.outcomes.arrived.any() and res0.outcomes.violation_steps.sum() == 0
+    with pytest.raises(ValueError, match="episode_s"):
+        harness.evaluate(harness.zero_policy(4), cfg, (0.3,), (1,), 4, episode_s=0.0,
+                         sim_factory=factory(None))
+
+
+def test_cli_evaluate_writes_table_json_plots(tmp_path, monkeypatch):
+    monkeypatch.setattr(harness, "make_sim", factory(_oracle))
+    out = tmp_path / "eval"
+    cli.main(["evaluate", "--policy", "zero", "--preset", "full", "noc", "--trials", "3",
+              "--sizes", "0.3", "0.4", "--levels", "1", "2", "--episode-s", "4", "--out",
+              str(out), "--plot", "--plot-per-cell", "1", "--compare-paper", "--terrain", "flat"])
+    table = (out / "table.md").read_text()
+    assert "| Arrival (%) | 0.3 | 100.0 (93.0) | 100.0 (78.7) |" in table
+    assert "Level 2 noc" in table and "Success (%)" in table and "Falls (%)" in table
+    data = json.loads((out / "results.json").read_text())
+    assert set(data["models"]) == {"full", "noc"}
+    trials = data["models"]["full"]["trials"]
+    assert len(trials) == 12 and all(t["success"] for t in trials)
+    assert {t["cell"] for t in trials} == {0, 1, 2, 3}
+    pngs = sorted((out / "plots").glob("*.png"))
+    assert len(pngs) == 2 * 4 + 1 and all(p.stat().st_size > 10_000 for p in pngs)
+
+
+def _fake_checkpoint(path, cfg):
+    """A checkpoint in the learner's format (learn/checkpoint.py REQUIRED_KEYS), fresh weights."""
+    import torch
+
+    from corridorpush.config import TrainConfig
+    from corridorpush.learn import checkpoint as ck
+    from corridorpush.learn.modules import ActorCritic
+
+    torch.manual_seed(0)
+    d = {k: None for k in ck.REQUIRED_KEYS}
+    d.update(format=ck.FORMAT, version=ck.VERSION, iteration=3,
+             policy=ActorCritic(690, 138, 12).state_dict(),
+             configs={"train": TrainConfig().to_dict(), "sim": cfg.to_dict(), "extra": {}},
+             dims={"num_actor_obs": 690, "num_critic_obs": 138, "num_actions": 12,
+                   "num_costs": 5})
+    torch.save(d, path)
+
+
+def test_checkpoint_model_uses_its_config(tmp_path, monkeypatch):
+    import torch
+
+    from corridorpush.config import noc
+
+    ckpt = tmp_path / "run" / "model_3.pt"
+    ckpt.parent.mkdir()
+    _fake_checkpoint(ckpt, noc())
+    with pytest.raises(ValueError, match="model_latest"):
+        harness.checkpoint_policy(ckpt.parent)             # a run folder needs model_latest.pt
+    act = harness.checkpoint_policy(ckpt)
+    a = act(torch.zeros(3, 690))
+    assert a.shape == (3, 12) and torch.isfinite(a).all() and not a.requires_grad
+    assert harness.checkpoint_config(ckpt).obs.corridor_obs is False
+    monkeypatch.setattr(harness, "make_sim", factory(None))
+    out = tmp_path / "eval"
+    cli.main(["evaluate", "--checkpoint", f"NoC={ckpt}", "--trials", "2", "--sizes", "0.3",
+              "--levels", "2", "--episode-s", "0.2", "--out", str(out), "--compare-paper"])
+    model = json.loads((out / "results.json").read_text())["models"]["NoC"]
+    cfg = model["meta"]["sim_config"]
+    # the checkpoint's NoC config, with the evaluation's terrain and no pushes
+    assert cfg["obs"]["corridor_obs"] is False and cfg["terrain"]["kind"] == "mixed"
+    assert cfg["rand"]["push_velocity"] == [0.0, 0.0]
+    assert "| Success (%) | 0.3 | 0.0 (19.0) |" in (out / "table.md").read_text()

@@ -1,0 +1,236 @@
+"""Runner: exact resume, checkpoints, bad input, inference policy, logs and the train CLI."""
+
+import csv
+import json
+import math
+import warnings
+
+import pytest
+import torch
+
+from corridorpush.config import TrainConfig
+from corridorpush.learn import checkpoint as ckpt_io
+from corridorpush.learn.cli import main
+from corridorpush.learn.runner import MAX_BAD_ROLLOUTS, OnPolicyRunner
+from corridorpush.learn.toy import TOY_CAT_P_MAX, PointMassCorridor, ToyConfig
+
+TOL = 1e-6  # one tolerance for this module (same-process float32 recomputation)
+SMALL = dict(actor_hidden_dims=(16, 16), critic_hidden_dims=(16, 16), cat_p_max=TOY_CAT_P_MAX,
+             num_steps_per_env=8)
+NET = ["--set", "train.actor_hidden_dims=[16,16]", "--set", "train.critic_hidden_dims=[16,16]",
+       "--set", "train.num_steps_per_env=8", "--device", "cpu", "--num-envs", "16"]
+
+
+@pytest.fixture(autouse=True)
+def one_torch_thread():
+    """Small networks: one intra-op thread is faster, and does not spin against other work on
+    a busy 2-core machine."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def make_runner(method="both", seed=0, env_seed=None, num_envs=16, **kw):
+    env = PointMassCorridor(ToyConfig(), num_envs=num_envs, seed=seed if env_seed is None
+                            else env_seed)
+    cfg = TrainConfig(**{**SMALL, "constraint_method": method, "seed": seed, **kw})
+    return OnPolicyRunner(env, cfg, verbose=False, tensorboard=False)
+
+
+def full_state(r: OnPolicyRunner) -> dict:
+    sd = {f"policy.{k}": v for k, v in r.policy.state_dict().items()}
+    sd.update({f"cost.{k}": v for k, v in r.cost_critic.state_dict().items()})
+    sd.update({f"anorm.{k}": v for k, v in r.actor_normalizer.state_dict().items()})
+    sd.update({f"cnorm.{k}": v for k, v in r.critic_normalizer.state_dict().items()})
+    opt = r.alg.optimizer.state_dict()["state"]
+    for i, s in opt.items():
+        sd[f"adam.{i}.exp_avg"] = s["exp_avg"]
+        sd[f"adam.{i}.exp_avg_sq"] = s["exp_avg_sq"]
+    sd["cat.running_max"] = r.alg.cat.running_max
+    sd["env.pos"] = r.env.pos
+    return sd
+
+
+@pytest.mark.parametrize("method", ["both"])
+def test_resume_equals_uninterrupted(tmp_path, method):
+    straight = make_runner(method)
+    straight.learn(4)
+    first = make_runner(method)
+    first.learn(2)
+    path = first.save(tmp_path / "ckpt.pt")
+    # a fresh process-like start: other seeds everywhere, then the checkpoint restores them
+    resumed = make_runner(method, seed=123, env_seed=77)
+    torch.manual_seed(999)
+    resumed.load(path)
+    assert resumed.iteration == 2
+    resumed.learn(2)
+    a, b = full_state(straight), full_state(resumed)
+    assert a.keys() == b.keys()
+    for k in a:
+        assert torch.equal(a[k], b[k]), f"{k} differs after resume"
+    assert straight.alg.learning_rate == resumed.alg.learning_rate
+    assert straight.iteration == resumed.iteration == 4
+    # the logged statistics continue too (episode returns in progress were saved)
+    keys = ("mean_reward", "mean_episode_length", "violation", "episode", "terms",
+            "surrogate", "cost_violation_k", "env_steps")
+    for h_a, h_b in zip(straight.history[2:], resumed.history):
+        assert repr([h_a[k] for k in keys]) == repr([h_b[k] for k in keys])
+
+
+def test_checkpoint_errors(tmp_path):
+    with pytest.raises(FileNotFoundError, match="checkpoint not found"):
+        ckpt_io.read_checkpoint(tmp_path / "nope.pt")
+    with pytest.raises(FileNotFoundError, match="model_latest.pt"):
+        ckpt_io.read_checkpoint(tmp_path)                     # run folder without checkpoint
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(b"\x00not a checkpoint\xff" * 10)
+    with pytest.raises(ValueError, match="corrupt"):
+        ckpt_io.read_checkpoint(junk)
+    r = make_runner()
+    good = r.save(tmp_path / "good.pt")
+    data = good.read_bytes()
+    cut = tmp_path / "cut.pt"
+    cut.write_bytes(data[: len(data) // 2])                   # a killed non-atomic write
+    with pytest.raises(ValueError, match="corrupt"):
+        r.load(cut)
+    other = tmp_path / "other.pt"
+    torch.save({"weights": torch.zeros(3)}, other)
+    with pytest.raises(ValueError, match="not a corridorpush learner checkpoint"):
+        r.load(other)
+    # atomic writes leave no temporary files behind
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cut.pt", "good.pt", "junk.pt",
+                                                         "other.pt"]
+
+
+def test_checkpoint_that_does_not_fit(tmp_path):
+    r = make_runner()
+    path = r.save(tmp_path / "m.pt")
+    ck = torch.load(path, weights_only=False)
+    ck["dims"]["num_actor_obs"] = 12
+    torch.save(ck, tmp_path / "dims.pt")
+    with pytest.raises(ValueError, match="num_actor_obs = 12 but the env has 9"):
+        make_runner().load(tmp_path / "dims.pt")
+    with pytest.raises(ValueError, match="does not fit this network"):
+        make_runner(actor_hidden_dims=(8,)).load(path)
+
+
+def test_config_that_does_not_fit_env():
+    env = PointMassCorridor(ToyConfig(), num_envs=4)
+    with pytest.raises(ValueError, match=r"cat_p_max has 5 values but the env has 2 costs"):
+        OnPolicyRunner(env, TrainConfig(), verbose=False)
+    with pytest.raises(ValueError, match="cost thresholds"):
+        OnPolicyRunner(env, TrainConfig(**SMALL), cost_thresholds=[0.0], verbose=False)
+
+    wrong = PointMassCorridor(ToyConfig(), num_envs=4)
+    wrong.num_actor_obs = 10                     # declares 10, returns 9
+    r = OnPolicyRunner(wrong, TrainConfig(**SMALL), verbose=False, tensorboard=False)
+    with pytest.raises(ValueError, match=r"obs.actor \(4, 9\).*\(4, 10\)"):
+        r.learn(1)
+    with pytest.raises(ValueError, match="VecEnv contract: missing"):
+        OnPolicyRunner(object(), TrainConfig(**SMALL))
+
+
+def test_nonfinite_rollouts_skip_then_stop():
+    class NaNEnv(PointMassCorridor):
+        def step(self, actions):
+            out = super().step(actions)
+            out.obs.actor[0, 0] = float("nan")
+            return out
+
+    env = NaNEnv(ToyConfig(), num_envs=4)
+    r = OnPolicyRunner(env, TrainConfig(**SMALL), verbose=False, tensorboard=False)
+    before = [p.detach().clone() for p in r.alg.params]
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        with pytest.raises(FloatingPointError, match="consecutive rollouts"):
+            r.learn(MAX_BAD_ROLLOUTS + 3)
+    assert r.iteration == MAX_BAD_ROLLOUTS
+    assert sum("update skipped" in str(x.message) for x in w) == MAX_BAD_ROLLOUTS
+    assert all(torch.equal(a, b) for a, b in zip(before, r.alg.params))
+    # the normaliser ignored the NaN rows
+    assert torch.isfinite(r.actor_normalizer.mean).all()
+
+
+def test_inference_policy_and_load_policy(tmp_path):
+    r = make_runner("np3o")
+    r.learn(1)
+    path = r.save(tmp_path / "m.pt")
+    obs = torch.randn(5, 9)
+    a = r.act_inference(obs)
+    b = r.get_inference_policy()(obs)
+    pol = ckpt_io.load_policy(path, "cpu")
+    c = pol(obs)
+    assert a.shape == (5, 2)
+    assert torch.allclose(a, b, atol=TOL) and torch.allclose(a, c, atol=TOL)
+    # the normaliser is applied: the raw actor MLP gives something else
+    assert not torch.allclose(a, r.policy.actor(obs), atol=1e-3)
+    assert pol.dims["num_actor_obs"] == 9 and not pol.training
+
+
+def test_cli_train_resume_logs(tmp_path, capsys):
+    run = tmp_path / "run"
+    rc = main(["train", "--task", "toy", "--max-iterations", "2", "--run-dir", str(run),
+               "--set", "train.save_interval=2", *NET])
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert "[it 1/2]" in out and "steps/s" in out and "corridor" in out and "speed" in out
+    names = {p.name for p in run.iterdir()}
+    assert {"config.json", "model_2.pt", "model_latest.pt", "progress.csv"} <= names
+    assert any(n.startswith("events.out.tfevents") for n in names)
+    conf = json.loads((run / "config.json").read_text())
+    assert conf["task"] == "toy" and conf["train"]["actor_hidden_dims"] == [16, 16]
+    # resume the run folder up to 3 iterations in total
+    rc = main(["train", "--resume", str(run), "--max-iterations", "3", "--no-tensorboard"])
+    assert rc == 0 and "resumed" in capsys.readouterr().out
+    with open(run / "progress.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [int(x["iteration"]) for x in rows] == [1, 2, 3]
+    assert int(rows[-1]["env_steps"]) == 3 * 16 * 8
+    for col in ("wall_time", "mean_reward", "collection_time", "learn_time",
+                "corridor_violation", "speed_violation", "Episode/reach"):
+        assert col in rows[0]
+    assert 0.0 <= float(rows[-1]["corridor_violation"]) <= 1.0
+    assert torch.load(run / "model_latest.pt", weights_only=False)["iteration"] == 3
+    # TensorBoard: every reward and cost term by name plus the usual losses
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    ea = EventAccumulator(str(run))
+    ea.Reload()
+    tags = set(ea.Tags()["scalars"])
+    for tag in ("Episode/reach", "Episode/corridor", "Episode/speed", "Terms/reach",
+                "Costs/corridor_violation", "Costs/speed_violation", "Loss/surrogate",
+                "Loss/value_function", "Loss/cost_value_function", "Loss/cost_violation",
+                "Loss/approx_kl", "Loss/learning_rate", "Policy/mean_noise_std",
+                "NP3O/kappa", "Perf/total_fps"):
+        assert tag in tags, tag
+
+
+def test_cli_time_limit_and_bad_input(tmp_path, capsys):
+    run = tmp_path / "t"
+    rc = main(["train", "--task", "toy", "--max-iterations", "50", "--run-dir", str(run),
+               "--time-limit-s", "0.01", "--no-tensorboard", *NET])
+    assert rc == 0 and "time limit" in capsys.readouterr().out
+    assert torch.load(run / "model_latest.pt", weights_only=False)["iteration"] == 1
+    rc = main(["train", "--task", "toy", "--set", "foo.bar=1", *NET])
+    assert rc == 2 and "sim., train. or toy." in capsys.readouterr().err
+    rc = main(["train", "--task", "toy", "--set", "train.learning_rate=-1", *NET])
+    assert rc == 2 and "train.learning_rate" in capsys.readouterr().err
+    rc = main(["train", "--resume", str(tmp_path / "missing")])
+    assert rc == 2 and "checkpoint not found" in capsys.readouterr().err
+    rc = main(["train", "--resume", str(run), "--task", "push"])
+    assert rc == 2 and "toy run" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:
+        main(["train", "--help"])
+    assert e.value.code == 0
+    assert "--resume PATH_OR_RUN_DIR" in capsys.readouterr().out
+
+
+def test_episode_statistics_weighting():
+    r = make_runner("none")
+    rec = r.learn(3)[-1]
+    # the toy's episode "reach" sum equals the runner's own episode return (same reward)
+    if rec["episodes_finished"] > 0:
+        assert math.isclose(rec["episode"]["reach"], rec["mean_reward"], rel_tol=1e-5)
+    assert set(rec["violation"]) == {"corridor", "speed"}
+    assert rec["collection_time"] > 0 and rec["learn_time"] > 0
+    assert r.collection_time == rec["collection_time"]

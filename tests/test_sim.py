@@ -1,0 +1,264 @@
+"""The simulator core on CPU Warp: standing, pushing, terrain, resets, determinism, bad input.
+
+Every Sim here has N = 4 envs (MuJoCo Warp recompiles a kernel for each new world count).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+import torch
+import warp as wp
+
+import corridorpush as cp
+from corridorpush.config import RandomizationConfig, SimConfig
+
+N = 4
+
+
+def quiet_cfg(**kw) -> SimConfig:
+    """Flat ground, randomisation at nominal values, no pushes/forces, no curriculum."""
+    cfg = SimConfig(**kw)
+    cfg.terrain.kind = "flat"
+    cfg.rand = RandomizationConfig.off()
+    cfg.corridor.curriculum = False
+    cfg.obs.noise = False
+    return cfg
+
+
+def make(cfg=None, **kw) -> cp.Sim:
+    return cp.Sim(cfg or quiet_cfg(), num_envs=N, device="cpu", **kw)
+
+
+def extremes(low: bool) -> RandomizationConfig:
+    """Every static range of Table VIII collapsed to one end (pushes and forces off)."""
+    r = RandomizationConfig()
+    pick = (lambda rg: (rg[0], rg[0])) if low else (lambda rg: (rg[1], rg[1]))
+    fields = ("box_size", "box_mass", "box_com", "body_mass_offset", "motor_strength", "friction",
+              "gravity_shift", "motor_offset", "restitution", "body_com", "kp", "kd",
+              "actuation_lag")
+    r = dataclasses.replace(r, **{f: pick(getattr(r, f)) for f in fields})
+    return dataclasses.replace(r, disturbance_force=(0.0, 0.0), push_velocity=(0.0, 0.0))
+
+
+def base_height(sim) -> torch.Tensor:
+    return (sim.state.base_pos[:, 2] - sim.state.terrain_height).clone()
+
+
+@pytest.mark.parametrize("low", [True, False], ids=["low-extremes", "high-extremes"])
+def test_stands_ten_seconds_at_randomisation_extremes(low):
+    cfg = quiet_cfg()
+    cfg.rand = extremes(low)
+    sim = make(cfg)
+    sim.reset()
+    zero = torch.zeros(N, 12)
+    for _ in range(50):  # settle for 1 s, then that is the standing height
+        out = sim.step(zero)
+    h0 = base_height(sim)
+    hmin, hmax = h0.clone(), h0.clone()
+    for _ in range(500):  # 10 s
+        out = sim.step(zero)
+        assert not out.done.any(), "no env may fall or reset while standing"
+        h = base_height(sim)
+        hmin, hmax = torch.minimum(hmin, h), torch.maximum(hmax, h)
+    assert (hmax - h0).abs().max() < 0.05 and (hmin - h0).abs().max() < 0.05
+    assert h0.min() > 0.22, f"standing height {h0}"
+    # trunk upright: body z-axis . world z > 0.95 (quaternion xyzw)
+    q = sim.state.base_quat
+    zz = 1.0 - 2.0 * (q[:, 0] ** 2 + q[:, 1] ** 2)
+    assert zz.min() > 0.95
+    # feet carry the weight: vertical foot forces sum to about m g
+    fz = sim.state.foot_contact_force[:, :, 2].sum(dim=1)
+    assert (fz > 100.0).all()
+
+
+def test_results_are_views_reused_every_step():
+    sim = make()
+    obs = sim.reset()
+    zero = torch.zeros(N, 12)
+    out1 = sim.step(zero)
+    ptrs = {k: getattr(out1, k).data_ptr() for k in ("reward", "cost", "done", "time_out")}
+    ptrs["actor"], ptrs["critic"] = out1.obs.actor.data_ptr(), out1.obs.critic.data_ptr()
+    out2 = sim.step(zero)
+    for k in ("reward", "cost", "done", "time_out"):
+        assert getattr(out2, k).data_ptr() == ptrs[k]
+    assert out2.obs.actor.data_ptr() == ptrs["actor"] == obs.actor.data_ptr()
+    assert out2.obs.critic.data_ptr() == ptrs["critic"]
+    # the views share memory with the Warp arrays themselves
+    t = sim.task.arrays
+    assert out2.reward.data_ptr() == t.reward.ptr
+    assert out2.obs.actor.data_ptr() == t.actor_obs.ptr
+    assert sim.state.base_pos.data_ptr() == sim.arrays.base_pos.ptr
+    assert sim.state.joint_pos.shape == (N, 12) and sim.state.foot_contact_force.shape == (N, 4, 3)
+    assert out2.obs.actor.shape == (N, 690) and out2.obs.critic.shape == (N, 138)
+    assert out2.cost.shape == (N, len(cp.COST_NAMES))
+    assert set(out2.info["terms"]) == set(cp.REWARD_NAMES) | set(cp.COST_NAMES)
+
+
+def _place_behind_box(sim, gap=0.55):
+    """Robot at the origin facing +x, box ahead at ``gap`` + half its size, goal beyond."""
+    half = 0.5 * sim.scene.params.box_size[:, 0]
+    box = np.stack([gap + half, np.zeros(N)], axis=1)
+    corridor = np.array([[-1.0, -1.5], [4.0, -1.5], [4.0, 1.5], [-1.0, 1.5]])
+    sim.set_task(np.arange(N), np.repeat(corridor[None], N, 0), np.tile([3.5, 0.0], (N, 1)),
+                 robot_pose=np.zeros((N, 3)), box_pos=box)
+    return box
+
+
+def test_robot_driven_into_box_moves_it_with_contact_force():
+    sim = make()
+    sim.reset()
+    box0 = torch.as_tensor(_place_behind_box(sim), dtype=torch.float32)
+    zero = torch.zeros(N, 12)
+    qd = wp.to_torch(sim._s0.joint_qd).view(N, -1)
+    max_force = torch.zeros(N)
+    for _ in range(100):  # 2 s at a scripted base velocity of 1 m/s along +x
+        qd[:, 0] = 1.0
+        out = sim.step(zero)
+        max_force = torch.maximum(max_force, out.info["robot_box_force"])
+    moved = sim.state.box_pos[:, 0] - box0[:, 0]
+    assert (moved > 0.1).all(), f"box displacement {moved}"
+    assert (max_force > 1.0).all(), f"robot-box contact force {max_force}"
+
+
+@pytest.mark.parametrize("kind", ["rough", "slope"])
+def test_dropped_robot_comes_to_rest_on_terrain(kind):
+    cfg = quiet_cfg(spawn_height=0.5)
+    cfg.terrain.kind = kind
+    cfg.terrain.difficulty = 0.5  # the training default: slopes up to 7 degrees
+    sim = make(cfg)
+    sim.reset()
+    zero = torch.zeros(N, 12)
+    for _ in range(200):  # 4 s
+        out = sim.step(zero)
+    h = base_height(sim)
+    assert torch.isfinite(sim.state.base_pos).all()
+    assert (h > 0.15).all() and (h < 0.45).all(), f"height above terrain {h}"
+    assert sim.state.base_lin_vel.norm(dim=1).max() < 0.2
+    # the terrain under the robot is not flat (the heightfield is really there)
+    spread = sim.scene.terrain.heights.max() - sim.scene.terrain.heights.min()
+    assert spread > 0.01
+    assert (sim.state.box_pos[:, 2] - 0.5 * torch.as_tensor(sim.scene.params.box_size[:, 2])
+            - sim.state.terrain_height).abs().max() < 0.2
+
+
+def test_reset_restores_the_initial_state():
+    sim = make()
+    sim.reset()
+    _place_behind_box(sim, gap=1.0)
+    init = {k: v.clone() for k, v in sim.state._views.items()}
+    actor0 = sim._result.obs.actor.clone()
+    g = torch.Generator().manual_seed(0)
+    for _ in range(40):
+        sim.step(torch.rand(N, 12, generator=g) * 2 - 1)
+    assert not torch.allclose(sim.state.joint_pos, init["joint_pos"], atol=1e-3)
+    sim.reset_envs([1])
+    for k in ("base_pos", "base_quat", "joint_pos", "box_pos", "box_quat"):
+        torch.testing.assert_close(sim.state._views[k][1], init[k][1], atol=1e-5, rtol=0)
+    assert sim.state.base_lin_vel[1].abs().max() < 1e-6
+    assert int(sim.state.episode_step[1]) == 0
+    torch.testing.assert_close(sim._result.obs.actor[1], actor0[1], atol=1e-5, rtol=0)
+    # the other envs were not touched by the reset
+    assert not torch.allclose(sim.state.joint_pos[0], init["joint_pos"][0], atol=1e-3)
+
+
+def test_same_seed_same_trajectory():
+    def run():
+        cfg = SimConfig()
+        cfg.terrain.kind = "mixed"
+        sim = cp.Sim(cfg, num_envs=N, device="cpu", seed=3)
+        sim.reset()
+        g = torch.Generator().manual_seed(1)
+        traj = []
+        for _ in range(30):
+            out = sim.step(torch.rand(N, 12, generator=g) * 2 - 1)
+            traj.append(torch.cat([sim.state.base_pos, sim.state.box_pos, out.obs.actor[:, -69:]],
+                                  dim=1).clone())
+        return torch.stack(traj)
+
+    a, b = run(), run()
+    assert torch.equal(a, b)
+
+
+def test_time_out_is_reported_apart_from_done():
+    cfg = quiet_cfg(episode_length_s=0.2)  # 10 policy steps
+    sim = make(cfg)
+    sim.reset()
+    zero = torch.zeros(N, 12)
+    for i in range(1, 11):
+        out = sim.step(zero)
+        if i < 10:
+            assert not out.done.any()
+    assert out.done.all() and out.time_out.all() and not out.info["fall"].any()
+    assert int(out.info["episode"]["count"]) == N
+    out = sim.step(zero)  # new episodes run on
+    assert not out.done.any()
+
+
+def test_diverged_env_is_reset_alone():
+    ref, sim = make(), make()
+    for s in (ref, sim):
+        s.reset()
+    zero = torch.zeros(N, 12)
+    for _ in range(5):
+        ref.step(zero)
+        sim.step(zero)
+    wp.to_torch(sim._s0.joint_qd).view(N, -1)[2, 0] = float("nan")
+    out = sim.step(zero)
+    ref.step(zero)
+    assert bool(out.done[2]) and int(out.info["diverged"][2]) == 1
+    assert int(out.info["num_diverged"][0]) == 1
+    others = [0, 1, 3]
+    assert not out.done[others].any()
+    torch.testing.assert_close(sim.state.base_pos[others], ref.state.base_pos[others])
+    assert torch.isfinite(sim.state.base_pos).all() and torch.isfinite(out.obs.actor).all()
+    for _ in range(5):  # the reset env runs on normally
+        out = sim.step(zero)
+    assert torch.isfinite(sim.state.base_pos).all() and not out.done.any()
+
+
+def test_bad_actions_raise_naming_the_parameter():
+    sim = make()
+    sim.reset()
+    with pytest.raises(ValueError, match=r"actions must have shape \(4, 12\)"):
+        sim.step(torch.zeros(N, 11))
+    with pytest.raises(ValueError, match="actions must be float32"):
+        sim.step(torch.zeros(N, 12, dtype=torch.float64))
+    with pytest.raises(ValueError, match="actions must be a torch.Tensor"):
+        sim.step(np.zeros((N, 12), np.float32))
+    bad = torch.zeros(N, 12)
+    bad[1, 3] = float("nan")
+    with pytest.raises(ValueError, match="NaN or inf"):
+        sim.step(bad)
+    bad[1, 3] = float("inf")
+    with pytest.raises(ValueError, match="NaN or inf"):
+        sim.step(bad)
+    sim.step(torch.zeros(N, 12))  # still usable afterwards
+
+
+def test_bad_construction_arguments():
+    with pytest.raises(ValueError, match="num_envs"):
+        cp.Sim(quiet_cfg(), num_envs=0, device="cpu")
+    with pytest.raises(ValueError, match="device"):
+        cp.Sim(quiet_cfg(), num_envs=N, device="tpu:7")
+    cfg = quiet_cfg()
+    cfg.rand.kp = (44.0, 36.0)
+    with pytest.raises(ValueError, match=r"rand.kp: min 44.0 > max 36.0"):
+        cp.Sim(cfg, num_envs=N, device="cpu")
+    cfg = quiet_cfg()
+    cfg.terrain.kind = "lava"
+    with pytest.raises(ValueError, match="terrain.kind"):
+        cp.Sim(cfg, num_envs=N, device="cpu")
+
+
+def test_config_round_trip_and_presets():
+    cfg = cp.preset("noc")
+    assert not cfg.obs.corridor_obs
+    assert cp.preset("noa").reward.r5_motion1 == 0.0 and cp.preset("noa").reward.r1_nav_obj == 5.0
+    assert SimConfig.from_dict(cfg.to_dict()) == cfg
+    with pytest.raises(ValueError, match="preset"):
+        cp.preset("nope")
+    assert math.isclose(SimConfig().policy_dt, 0.02) and SimConfig().max_episode_steps == 1000
