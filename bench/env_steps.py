@@ -48,12 +48,16 @@ def sanity(sim, steps: int = 50) -> dict:
     return out
 
 
-def time_full(sim, steps: int) -> float:
-    a = torch.empty(sim.num_envs, 12, device=sim.device)
-    a.uniform_(-1.0, 1.0)
-    sim.step(a)
+def _actions(sim, random: bool) -> list[torch.Tensor]:
+    a = torch.zeros(sim.num_envs, 12, device=sim.device)
+    return [a.clone().uniform_(-1.0, 1.0) if random else a.clone() for _ in range(8)]
+
+
+def time_full(sim, steps: int, random: bool = True) -> float:
+    sim.reset()
+    acts = _actions(sim, random)
+    sim.step(acts[0])
     wp.synchronize_device(sim.wp_device)
-    acts = [torch.empty_like(a).uniform_(-1.0, 1.0) for _ in range(8)]
     t0 = time.perf_counter()
     for i in range(steps):
         sim.step(acts[i % 8])
@@ -61,8 +65,9 @@ def time_full(sim, steps: int) -> float:
     return sim.num_envs * steps / (time.perf_counter() - t0)
 
 
-def time_physics(sim, steps: int) -> float:
+def time_physics(sim, steps: int, random: bool = True) -> float:
     """Graph of the bare physics of one policy step (no task layer, no sensors, no resets)."""
+    sim.reset()
     act = wp.to_torch(sim.arrays.actions)
     with wp.ScopedDevice(sim.wp_device):
         sim._physics()
@@ -71,7 +76,7 @@ def time_physics(sim, steps: int) -> float:
             with wp.ScopedCapture(device=sim.wp_device) as cap:
                 sim._physics()
             graph = cap.graph
-        acts = [torch.empty_like(act).uniform_(-1.0, 1.0) for _ in range(8)]
+        acts = _actions(sim, random)
         wp.synchronize_device(sim.wp_device)
         t0 = time.perf_counter()
         for i in range(steps):
@@ -106,28 +111,32 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         check = sanity(sim)
         warm_s = time.perf_counter() - t0
-        full = [time_full(sim, args.steps) for _ in range(args.repeats)]
-        phys = [time_physics(sim, args.steps) for _ in range(args.repeats)]
-        row = {"envs": n, "full": statistics.median(full), "full_all": full,
-               "physics": statistics.median(phys), "physics_all": phys,
-               "overhead": statistics.median(phys) / statistics.median(full) - 1.0,
+        # random actions: the realistic rate (robots stumble, fall and are reset)
+        full = [time_full(sim, args.steps, True) for _ in range(args.repeats)]
+        # zero actions from the same standing start for both: the overhead of the task layer
+        full0 = [time_full(sim, args.steps, False) for _ in range(args.repeats)]
+        phys0 = [time_physics(sim, args.steps, False) for _ in range(args.repeats)]
+        med = statistics.median
+        row = {"envs": n, "full": med(full), "full_all": full, "full_zero": med(full0),
+               "full_zero_all": full0, "physics": med(phys0), "physics_all": phys0,
+               "overhead": med(phys0) / med(full0) - 1.0,
                "build_s": build_s, "sanity_s": warm_s, **check}
         rows.append(row)
-        print(f"envs {n:6d}  full {row['full']:12,.0f}  physics {row['physics']:12,.0f}  "
-              f"overhead {100 * row['overhead']:5.1f} %  (build {build_s:.0f} s, first steps "
-              f"{warm_s:.0f} s, height {check['mean_base_height']:.3f} m)", flush=True)
+        print(f"envs {n:6d}  full(random) {row['full']:12,.0f}  full(zero) {row['full_zero']:12,.0f}"
+              f"  physics(zero) {row['physics']:12,.0f}  overhead {100 * row['overhead']:5.1f} %  "
+              f"(build {build_s:.0f} s, first steps {warm_s:.0f} s, height "
+              f"{check['mean_base_height']:.3f} m)", flush=True)
         del sim
     dev = wp.get_device(args.device)
     name = dev.name if dev.is_cuda else "cpu"
     lines = [f"Device: {name} ({args.device}), terrain {args.terrain}, {args.steps} policy steps "
-             f"x {args.repeats} repeats, random actions in [-1, 1].", "",
-             "| envs | full step (env-steps/s) | bare physics (env-steps/s) | overhead |",
-             "|---:|---:|---:|---:|"]
+             f"x {args.repeats} repeats (median, range).", "",
+             "| envs | full step, random actions | full step, zero actions | bare physics, zero "
+             "actions | task-layer overhead |", "|---:|---:|---:|---:|---:|"]
+    rng = lambda v: f"{statistics.median(v):,.0f} ({min(v):,.0f}-{max(v):,.0f})"  # noqa: E731
     for r in rows:
-        lines.append(f"| {r['envs']} | {r['full']:,.0f} ({min(r['full_all']):,.0f}-"
-                     f"{max(r['full_all']):,.0f}) | {r['physics']:,.0f} "
-                     f"({min(r['physics_all']):,.0f}-{max(r['physics_all']):,.0f}) | "
-                     f"{100 * r['overhead']:.1f} % |")
+        lines.append(f"| {r['envs']} | {rng(r['full_all'])} | {rng(r['full_zero_all'])} | "
+                     f"{rng(r['physics_all'])} | {100 * r['overhead']:.1f} % |")
     print("\n".join(lines))
     if args.out:
         os.makedirs(args.out, exist_ok=True)

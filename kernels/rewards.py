@@ -18,9 +18,13 @@ Definitions the paper leaves open (Table III gives no details), fixed here:
 Navigation (Table IV) with planar (x, y) vectors: p_r = base, p_obj = box centre, p_goal =
 ``task.local_goal``, v_r / v_obj planar world velocities, phi = the base x-axis projected on the
 plane and normalised. A cosine whose vector has norm < ``min_speed`` (velocities) or < 1e-6
-(positions and phi) is 0, and the term is the exp of that: r2, r4, r7, r9-r11 give exp(-2), r5, r6,
-r8 give exp(0) = 1. r5, r6, r8 are exp(-2 |cos|): largest when perpendicular (the paper pushes with
-the body side).
+(positions and phi) is 0, and the term is the exp of that (r9-r11 give exp(-2), r8 gives 1).
+The *motion* terms r2, r4, r5, r6, r7 are gated: they are 0 while a velocity they are built on is
+below ``min_speed`` (``moving``). Without the gate a robot standing still beside a resting box
+would collect the maximum of r5 and r6 (exp(0) = 1, "perpendicular" to a zero velocity) and
+exp(-2) of r2, r4, r7: standing still would pay more than walking, a local optimum the paper's
+formulas leave open. r5, r6, r8 are exp(-2 |cos|): largest when perpendicular (the paper pushes
+with the body side).
 """
 
 from __future__ import annotations
@@ -69,6 +73,12 @@ def safe_cos(a: wp.vec2, b: wp.vec2, min_a: float, min_b: float) -> float:
     if la < min_a or lb < min_b:
         return 0.0
     return wp.clamp(wp.dot(a, b) / (la * lb), -1.0, 1.0)
+
+
+@wp.func
+def moving(v: wp.vec2, min_speed: float) -> float:
+    """1 if |v| >= min_speed else 0: gates the motion rewards (see the module docstring)."""
+    return wp.where(wp.length(v) >= min_speed, 1.0, 0.0)
 
 
 @wp.func
@@ -223,12 +233,14 @@ def compute_reward_terms(
     g_r = p_g - p_r                      # robot -> goal
 
     out[i, R_1] = wp.exp(-wp.length(g_o))                               # exp(-|p_g - p_o|)
-    out[i, R_2] = align_reward(safe_cos(g_o, v_o, POS_EPS, min_speed))
+    m_o = moving(v_o, min_speed)
+    m_r = moving(v_r, min_speed)
+    out[i, R_2] = m_o * align_reward(safe_cos(g_o, v_o, POS_EPS, min_speed))
     out[i, R_3] = wp.exp(-wp.length(o_r))                               # exp(-|p_o - p_r|)
-    out[i, R_4] = align_reward(safe_cos(g_o, v_r, POS_EPS, min_speed))
-    out[i, R_5] = perp_reward(safe_cos(phi, v_o, POS_EPS, min_speed))
-    out[i, R_6] = perp_reward(safe_cos(phi, v_r, POS_EPS, min_speed))
-    out[i, R_7] = align_reward(safe_cos(v_o, v_r, min_speed, min_speed))
+    out[i, R_4] = m_r * align_reward(safe_cos(g_o, v_r, POS_EPS, min_speed))
+    out[i, R_5] = m_o * perp_reward(safe_cos(phi, v_o, POS_EPS, min_speed))
+    out[i, R_6] = m_r * perp_reward(safe_cos(phi, v_r, POS_EPS, min_speed))
+    out[i, R_7] = m_o * m_r * align_reward(safe_cos(v_o, v_r, min_speed, min_speed))
     out[i, R_8] = perp_reward(safe_cos(phi, g_o, POS_EPS, POS_EPS))
     out[i, R_9] = align_reward(safe_cos(g_r, g_o, POS_EPS, POS_EPS))
     out[i, R_10] = align_reward(safe_cos(o_r, g_o, POS_EPS, POS_EPS))

@@ -85,7 +85,8 @@ class StubSim:
         b = self.state.box_pos[:, :2].numpy()
         ri = np.array([points_inside(r[i], c[i]) for i in idx])
         bi = np.array([points_inside(b[i], c[i]) for i in idx])
-        reached = np.linalg.norm(b - self.goals[idx, seq], axis=1) <= self.cfg.corridor.goal_tolerance
+        tol = self.cfg.corridor.goal_tolerance
+        reached = np.linalg.norm(b - self.goals[idx, seq], axis=1) <= tol
         return ri, bi, reached
 
     def _write_inside(self):

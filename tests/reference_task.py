@@ -213,6 +213,9 @@ def reward_terms(x: dict, cfg: SimConfig) -> dict:
     ms, pe = rc.min_speed, 1e-6
     al = lambda c: np.exp(2 * c - 2)  # noqa: E731
     pp = lambda c: np.exp(-2 * np.abs(c))  # noqa: E731
+    # motion terms are 0 while the velocity they use is below min_speed
+    mo = (np.linalg.norm(vo, axis=1) >= ms).astype(float)
+    mr = (np.linalg.norm(vr, axis=1) >= ms).astype(float)
     t = {
         "stumble": -np.any((fh > 2 * np.abs(f[..., 2])) & (fh > 1.0), 1).astype(float),
         "collision": -lc[:, :, :2].sum((1, 2)).astype(float),
@@ -223,12 +226,12 @@ def reward_terms(x: dict, cfg: SimConfig) -> dict:
         "upward": r[:, 2, 2],
         "foot_clearance": -np.sum(clear * swing, 1),
         "r1_nav_obj": np.exp(-np.linalg.norm(pg - po, axis=1)),
-        "r2_motion_obj": al(_cos(pg - po, vo, pe, ms)),
+        "r2_motion_obj": mo * al(_cos(pg - po, vo, pe, ms)),
         "r3_nav_robot": np.exp(-np.linalg.norm(po - pr, axis=1)),
-        "r4_motion_robot": al(_cos(pg - po, vr, pe, ms)),
-        "r5_motion1": pp(_cos(phi, vo, pe, ms)),
-        "r6_motion2": pp(_cos(phi, vr, pe, ms)),
-        "r7_motion3": al(_cos(vo, vr, ms, ms)),
+        "r4_motion_robot": mr * al(_cos(pg - po, vr, pe, ms)),
+        "r5_motion1": mo * pp(_cos(phi, vo, pe, ms)),
+        "r6_motion2": mr * pp(_cos(phi, vr, pe, ms)),
+        "r7_motion3": mo * mr * al(_cos(vo, vr, ms, ms)),
         "r8_pos1": pp(_cos(phi, pg - po, pe, pe)),
         "r9_pos2": al(_cos(pg - pr, pg - po, pe, pe)),
         "r10_pos3": al(_cos(po - pr, pg - po, pe, pe)),

@@ -10,7 +10,7 @@ import pytest
 
 pytest.importorskip("corridorpush.sim")
 
-from corridorpush.evaluation import cli, harness, missions, usd  # noqa: E402
+from corridorpush.evaluation import cli, harness, missions, protocol, usd  # noqa: E402
 
 N = 4  # 1 trial x 2 sizes x 2 levels, and 4 mission repeats
 FOOT_TOL = 0.005  # [m]: the Go2 foot sphere sits 2 mm behind the calf axis (go2_facts.json)
@@ -50,11 +50,24 @@ def test_play_real_sim(tmp_path):
     assert (out / "straight_gap_full.png").stat().st_size > 10_000
 
 
-def test_usd_leg_kinematics_match_sim_feet():
-    """The USD legs come from joint angles through usd.leg_points; the Sim's foot centres agree."""
+def test_real_sim_takes_the_task_and_legs_match_feet():
+    """The Sim holds what protocol.task_groups handed it; the USD legs (usd.leg_points of the
+    recorded joint angles) put the feet where the Sim has them."""
     cfg = harness.eval_config("full", "flat")
     sim = harness.make_sim(cfg, N, "cpu", 1)
-    traj = harness.rollout(sim, harness.random_policy(N, seed=1), 20, detail_ids=[0, 3])
+    ts = protocol.make_trials((0.3, 0.5), (1, 2), 1, seed=4, inside_fraction={1: 1.0, 2: 0.0})
+    for ids, cors, lgs in protocol.task_groups(ts):
+        sim.set_task(ids, cors, ts.goal[ids], local_goals=lgs, robot_pose=ts.robot_pose[ids],
+                     box_pos=ts.box_pos[ids])
+    obs = sim.reset()
+    tv = {k: v.cpu().numpy() for k, v in sim.task_view.items()}
+    np.testing.assert_allclose(tv["corridor"], ts.corridors[:, 0], atol=1e-5)
+    np.testing.assert_allclose(tv["final_goal"], ts.goal, atol=1e-5)
+    np.testing.assert_allclose(tv["local_goal"], ts.local_goals[:, 0], atol=1e-5)
+    np.testing.assert_array_equal(tv["seq_len"], ts.seq_len)
+    assert (tv["robot_inside"] == 1).all() and (tv["box_inside"] == 1).all()
+    harness.check_spawn(sim, ts.robot_pose[:, :2], ts.box_pos)
+    traj = harness.rollout(sim, harness.random_policy(N, seed=1), 20, detail_ids=[0, 3], obs=obs)
     d = traj.detail
     fk = usd.quat_rotate(d["base_quat"][-1][:, None, :].astype(np.float64),
                          usd.leg_points(d["joint_pos"][-1])[:, :, 3]) + d["base_pos"][-1][:, None]

@@ -1,5 +1,5 @@
 """Recording and scoring (corridorpush/evaluation/metrics.py): hand-made arrays and hand-made
-trajectories fed through the Sim-shaped stand-in, the recorder and ``score`` (the real code path)."""
+trajectories fed through the Sim-shaped stand-in, the recorder and ``score`` (the real path)."""
 
 import dataclasses
 

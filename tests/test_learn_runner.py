@@ -234,3 +234,23 @@ def test_episode_statistics_weighting():
     assert set(rec["violation"]) == {"corridor", "speed"}
     assert rec["collection_time"] > 0 and rec["learn_time"] > 0
     assert r.collection_time == rec["collection_time"]
+
+
+def test_cli_resume_from_older_checkpoint_truncates_progress(tmp_path, capsys):
+    # a run that logged iteration 3 but whose chosen checkpoint is model_2.pt (as if killed
+    # between a log line and the next checkpoint): resuming drops the stale row 3
+    run = tmp_path / "r"
+    assert main(["train", "--task", "toy", "--max-iterations", "3", "--run-dir", str(run),
+                 "--set", "train.save_interval=2", "--no-tensorboard", *NET]) == 0
+    with open(run / "progress.csv") as f:
+        row3 = list(csv.DictReader(f))[2]
+    assert main(["train", "--resume", str(run / "model_2.pt"), "--max-iterations", "4",
+                 "--no-tensorboard"]) == 0
+    capsys.readouterr()
+    with open(run / "progress.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["iteration"]) for r in rows] == [1, 2, 3, 4]
+    # iteration 3 recomputed from model_2.pt gives the same statistics (exact resume)
+    for col in ("mean_step_reward", "corridor_violation", "speed_violation", "env_steps"):
+        assert rows[2][col] == row3[col], col
+    assert torch.load(run / "model_latest.pt", weights_only=False)["iteration"] == 4

@@ -86,6 +86,9 @@ def test_mission_config():
     assert cfg.rand.push_velocity == (0.0, 0.0) and cfg.terrain.kind == "flat"
     assert cfg.num_envs == 2 and cfg.max_corridors >= 3
     assert cfg.episode_length_s > m.episode_s
+    m.terrain, m.bounds = "rough", (-7.0, 7.0, -3.0, 3.0)      # the rough patch is 12 m wide
+    with pytest.raises(ValueError, match="terrain patch"):
+        missions.mission_config(m)
 
 
 def _follower(stance):

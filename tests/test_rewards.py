@@ -64,10 +64,10 @@ def test_navigation_hand_worked():
     assert r(0, "r1_nav_obj") == pytest.approx(math.exp(-5), abs=t)        # exp(-|(3,4)|)
     assert r(0, "r2_motion_obj") == pytest.approx(1.0, abs=t)              # exp(2*1 - 2)
     assert r(0, "r3_nav_robot") == pytest.approx(math.exp(-1), abs=t)      # |(1,0)| = 1
-    assert r(0, "r4_motion_robot") == pytest.approx(E2, abs=t)             # v_r = 0: cos 0
+    assert r(0, "r4_motion_robot") == pytest.approx(0.0, abs=t)            # v_r = 0: gated off
     assert r(0, "r5_motion1") == pytest.approx(math.exp(-1.2), abs=t)      # |(1,0).(.6,.8)|=.6
-    assert r(0, "r6_motion2") == pytest.approx(1.0, abs=t)                 # v_r = 0: exp(-0)
-    assert r(0, "r7_motion3") == pytest.approx(E2, abs=t)
+    assert r(0, "r6_motion2") == pytest.approx(0.0, abs=t)                 # v_r = 0: gated off
+    assert r(0, "r7_motion3") == pytest.approx(0.0, abs=t)                 # v_r = 0: gated off
     assert r(0, "r8_pos1") == pytest.approx(math.exp(-1.2), abs=t)
     # r9: unit(g-r) = unit(4,4) = (.7071,.7071) . (.6,.8) = 0.98995 -> exp(-0.020101)
     assert r(0, "r9_pos2") == pytest.approx(math.exp(2 * 1.4 / math.sqrt(2) - 2), abs=t)
@@ -82,10 +82,10 @@ def test_navigation_hand_worked():
     assert r(1, "r7_motion3") == pytest.approx(1.0, abs=t)                 # parallel velocities
     assert r(1, "r11_pos4") == pytest.approx(1.0, abs=t)                   # (1,0).(1,0)
     assert r(1, "r5_motion1") == pytest.approx(E2, abs=t)                  # phi || v_obj
-    # env 2: box too slow -> cos 0 -> exp(-2) / exp(0); robot fast enough -> cos 1
-    assert r(2, "r2_motion_obj") == pytest.approx(E2, abs=t)
-    assert r(2, "r5_motion1") == pytest.approx(1.0, abs=t)
-    assert r(2, "r7_motion3") == pytest.approx(E2, abs=t)
+    # env 2: box too slow -> its motion terms are gated to 0; robot fast enough -> cos 1
+    assert r(2, "r2_motion_obj") == pytest.approx(0.0, abs=t)
+    assert r(2, "r5_motion1") == pytest.approx(0.0, abs=t)
+    assert r(2, "r7_motion3") == pytest.approx(0.0, abs=t)
     assert r(2, "r4_motion_robot") == pytest.approx(1.0, abs=t)            # (1,0) . (1,0) = 1
     assert r(2, "r6_motion2") == pytest.approx(E2, abs=t)                  # phi || v_r
     # env 3: phi undefined -> cos 0 -> exp(0) for r5, r6, r8; upward = cos(90 deg) = 0

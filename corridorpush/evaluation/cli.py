@@ -1,7 +1,7 @@
 """``corridorpush evaluate`` (Table XI) and ``corridorpush play`` (missions): parsers and runners.
 
 The top-level ``corridorpush/cli.py`` registers these with ``add_evaluate_parser(subparsers)`` /
-``add_play_parser(subparsers)``; each parser's default ``func`` is its ``run_*``. For use without it:
+``add_play_parser(subparsers)``; each parser's default ``func`` is its ``run_*``. Without it:
 ``python -m corridorpush.evaluation.cli evaluate ...``.
 """
 
@@ -21,7 +21,8 @@ from . import harness, missions, plots, report, usd
 def _policy_args(p: argparse.ArgumentParser) -> None:
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--checkpoint", nargs="+", metavar="[NAME=]PATH",
-                     help="training checkpoint(s) (model_*.pt); NAME labels the table column")
+                     help="training checkpoint(s): model_*.pt or a run folder (its model_latest.pt); "
+                          "NAME labels the table column")
     src.add_argument("--policy", choices=("zero", "random", "scripted"),
                      help="a built-in policy instead of a checkpoint")
     p.add_argument("--preset", nargs="+", default=["full"], choices=("full", "noc", "noa"),

@@ -199,14 +199,19 @@ def evaluate(policy: Policy, cfg: SimConfig | None = None, sizes=protocol.PAPER_
              progress=None) -> EvalResults:
     """Table XI evaluation of ``policy`` on every (size, level) cell, ``trials`` trials each, as
     one batch. ``cfg`` defaults to :func:`eval_config` ("full", mixed terrain); its
-    ``episode_length_s`` is the episode (20 s) unless ``episode_s`` is given. ``sim_factory(cfg,
-    num_envs, device, seed)`` replaces the Sim (tests). Seeded: trials from ``seed``."""
+    ``episode_length_s`` is the episode (20 s) unless ``episode_s`` is given. ``protocol_kw``
+    goes to :func:`protocol.make_trials` (``box_half`` defaults to half the largest box edge of
+    ``cfg.rand.box_size``). ``detail_ids``: envs whose full state is recorded (USD).
+    ``sim_factory(cfg, num_envs, device, seed)`` replaces the Sim (tests). Seeded: the trials
+    and the Sim come from ``seed``."""
     cfg = copy.deepcopy(cfg) if cfg is not None else eval_config()
     episode_s = float(cfg.episode_length_s if episode_s is None else episode_s)
     if not (cfg.policy_dt <= episode_s <= 3600.0):
         raise ValueError(f"episode_s = {episode_s} is outside the allowed range "
                          f"[{cfg.policy_dt}, 3600] s")
-    ts = protocol.make_trials(sizes, levels, trials, seed, **(protocol_kw or {}))
+    # Level-2 local goals are pulled inside C0 by the largest box half-edge of the config
+    pkw = {"box_half": 0.5 * float(cfg.rand.box_size[1]), **(protocol_kw or {})}
+    ts = protocol.make_trials(sizes, levels, trials, seed, **pkw)
     n = len(ts)
     steps = int(round(episode_s / cfg.policy_dt))
     cfg.num_envs = n
@@ -233,6 +238,7 @@ def evaluate(policy: Policy, cfg: SimConfig | None = None, sizes=protocol.PAPER_
             "episode_s": episode_s, "policy_dt": cfg.policy_dt,
             "arrival_tolerance": float(arrival_tolerance),
             "local_goal_tolerance": float(cfg.corridor.goal_tolerance),
-            "terrain": cfg.terrain.kind, "box_size_range": list(cfg.rand.box_size), "device": str(device), "rollout_wall_s": wall,
-            "protocol": dict(protocol_kw or {}), "sim_config": cfg.to_dict()}
+            "terrain": cfg.terrain.kind, "box_size_range": list(cfg.rand.box_size),
+            "device": str(device), "rollout_wall_s": wall,
+            "protocol": pkw, "sim_config": cfg.to_dict()}
     return EvalResults(trials=ts, outcomes=out, cells=cells, trajectories=traj, meta=meta)

@@ -10,8 +10,8 @@ Recorded step ``t`` (0-based) is the state after ``t + 1`` policy steps, at time
 
 Scoring rules (docs/evaluation.md, "Metrics"):
 
-* A trial ends at its first ``done`` step (fall, base contact, divergence or time-out) or at the last
-  recorded step. On a done step the Sim has already reset the env, so the state views show the new
+* A trial ends at its first ``done`` step (fall, base contact, divergence or time-out) or at the
+  last recorded step. On a done step the Sim has already reset the env, so the state views show the new
   episode: positions are not used there, and inside/outside comes from that step's corridor costs
   (``c_safe_corridor``, ``c_box_safe_corridor`` > 0 means outside), which were computed before the
   reset.

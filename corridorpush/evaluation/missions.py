@@ -200,6 +200,11 @@ def mission_config(m: Mission, base: SimConfig | None = None, num_envs: int = 1,
     """The SimConfig of a mission: obstacles, terrain, the mission's box, no randomisation
     (the paper: default physical properties), the episode length."""
     cfg = copy.deepcopy(base) if base is not None else preset("full")
+    half = cfg.terrain.patch_size / 2
+    if m.terrain != "flat" and max(abs(b) for b in m.bounds) > half:
+        raise ValueError(f"mission {m.name!r}: bounds {list(m.bounds)} leave the terrain patch "
+                         f"[-{half}, {half}] m (terrain.patch_size); use terrain 'flat' or a "
+                         "larger terrain.patch_size")
     cfg.obstacles = tuple(tuple(float(x) for x in o) for o in m.obstacles)
     cfg.terrain = dataclasses.replace(cfg.terrain, kind=m.terrain)
     off = cfg.rand.off()

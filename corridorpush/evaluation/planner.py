@@ -1,4 +1,4 @@
-"""Corridor planner: obstacle map -> chain of overlapping, obstacle-free rectangles with local goals.
+"""Corridor planner: obstacle map -> chain of overlapping obstacle-free rectangles with local goals.
 
 Pure NumPy, host side (planning happens once per mission, before any simulation).
 
@@ -9,8 +9,8 @@ Pipeline (docs/evaluation.md, "Planner"):
    ``rho = max(robot_radius, box_size / sqrt(2))`` away from it, so that the robot (a disc of
    ``robot_radius`` about its base) and the box (any yaw: a disc of its circumradius) stay clear
    wherever their reference points are inside.
-2. **Grid A-star** (8-connected, no corner cutting, octile heuristic) for the *box* from its start to
-   the goal on a grid whose blocked cells are closer than ``rho + clearance`` to an obstacle.
+2. **Grid A-star** (8-connected, no corner cutting, octile heuristic) for the *box* from its start
+   to the goal on a grid whose blocked cells are closer than ``rho + clearance`` to an obstacle.
 3. **Shortcutting**: greedy line of sight on the exact geometry gives waypoints
    ``w_0 = box start, ..., w_K = goal``.
 4. **Rectangles**: segment ``i`` (``w_{i-1} -> w_i``) seeds a rectangle aligned with it: the
@@ -86,7 +86,7 @@ def edge_distances(points, verts) -> np.ndarray:
 
 
 def points_inside(points, verts, tol: float = 0.0) -> np.ndarray:
-    """(...,) bool: inside the convex CCW polygon (on an edge counts as inside): max_i d_i <= tol."""
+    """(...,) bool: inside the convex CCW polygon (on an edge counts): max_i d_i <= tol."""
     return edge_distances(points, verts).max(axis=-1) <= tol
 
 
@@ -155,7 +155,7 @@ def convex_distance(P, Q) -> float:
 
 
 def obstacle_clearance(poly, obstacles) -> float:
-    """Smallest distance from the polygon (k, 2) to any obstacle footprint; inf without obstacles."""
+    """Smallest distance from the polygon (k, 2) to any obstacle footprint (inf: no obstacles)."""
     obs = np.asarray(obstacles, dtype=np.float64).reshape(-1, 6)
     return min((convex_distance(poly, obstacle_vertices(o)) for o in obs), default=math.inf)
 

@@ -23,7 +23,7 @@ env origin (the task fits the terrain patch).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -61,9 +61,6 @@ class TrialSet:
 
     def __len__(self) -> int:
         return len(self.size)
-
-    def subset(self, idx) -> "TrialSet":
-        return TrialSet(**{f.name: getattr(self, f.name)[idx] for f in fields(self)})
 
     @property
     def cells(self) -> list[tuple[float, int]]:

@@ -2,8 +2,8 @@
 Blender).
 
 Stage: Z up, metres, ``timeCodesPerSecond = 1 / dt`` (50 Hz); time code ``k`` is the state after
-``k`` policy steps (0 = after the reset). Animated prims: the robot trunk (box + head sphere) and the
-box (translate + orient samples), each leg's thigh and calf as capsules placed by forward kinematics
+``k`` policy steps (0 = after the reset). Animated prims: the robot trunk (box + head sphere) and
+the box (translate + orient samples), each leg's thigh and calf as capsules placed by forward kinematics
 of the recorded joint angles, and the feet as spheres. Static prims: obstacles (cubes), corridors
 (closed linear curves slightly above the ground; a highlighted copy of each is visible only while
 that corridor is active), local goals and the goal.

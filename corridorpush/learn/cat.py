@@ -3,7 +3,7 @@
 Each constraint ``J_Ck <= d_k`` turns its violation into a probability that the episode ends::
 
     v_k     = max(0, c_k - d_k)                                 # violation of step cost c_k
-    m_k    <- tau * m_k + (1 - tau) * max_n v_k[n]              # running max (first step: m_k = max)
+    m_k    <- tau * m_k + (1 - tau) * max_n v_k[n]         # running max (1st step: m_k = max)
     delta_k = p_max_k * clip(v_k / max(m_k, eps), 0, 1)         # per-constraint probability
     delta   = max_k delta_k                                     # (N,)
 

@@ -36,7 +36,8 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
         description="Train the box-pushing policy (or the toy task) with PPO + NP3O / "
                     "Constraints-as-Terminations. Writes config.json, model_<it>.pt, "
                     "model_latest.pt, progress.csv and TensorBoard events to the run folder.",
-        formatter_class=argparse.RawDescriptionHelpFormatter, epilog="examples:" + __doc__.split("Examples::")[1])
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="examples:" + __doc__.split("Examples::")[1])
     p.add_argument("--task", choices=TASKS, default=None,
                    help="push: the Go2 box-pushing Sim; toy: point mass in a corridor "
                         "(default: push, or the resumed run's task)")
@@ -142,7 +143,10 @@ def run_train(args: argparse.Namespace) -> int:
             env = PointMassCorridor(toy, device=device, seed=train.seed)
         else:
             from corridorpush.sim import Sim   # lazy: Warp/Newton start-up only when needed
-            env = Sim(sim, num_envs=sim.num_envs, device=device, seed=train.seed)
+            # validate_actions=False: no host sync per step; non-finite actions are zeroed by
+            # the Sim and counted in info, and the learner's NaN checks see them
+            env = Sim(sim, num_envs=sim.num_envs, device=device, seed=train.seed,
+                      validate_actions=False)
         extra = {"task": task, "preset": args.preset if task == "push" else None,
                  "toy": toy.to_dict() if toy is not None else None}
         runner = OnPolicyRunner(env, train, run_dir, sim_cfg=sim, extra_config=extra,

@@ -9,11 +9,17 @@ Metric names (TensorBoard tags; the CSV uses the short names in brackets):
   (NaN if none ended), ``Train/mean_episode_length`` [mean_episode_length] in steps,
   ``Train/mean_step_reward`` [mean_step_reward]
 * ``Episode/<name>`` [Episode/<name>]: the env's ``info["episode"][name]``, weighted by the
-  number of envs that ended at each step; ``Terms/<name>``: mean over envs and steps of
+  number of envs that ended at each step (NaN, not written to TensorBoard, if none ended);
+  ``Terms/<name>``: mean over envs and steps of
   ``info["terms"][name]``
 * ``Costs/<name>_violation`` [<name>_violation]: share of steps with cost > threshold d_k;
   ``Costs/<name>_mean``: mean step cost
 * ``Loss/*``, ``Policy/mean_noise_std``, ``NP3O/kappa``, ``CaT/*``, ``Perf/*``
+
+``progress.csv`` columns: iteration, wall_time (training time so far, summed over resumed
+segments [s]), env_steps, mean_reward, mean_episode_length, mean_step_reward, collection_time
+and learn_time of the iteration [s], the ``Episode/<name>`` terms of the env's first ``info["episode"]``, then
+``<cost>_violation`` per cost. On resume, rows past the checkpoint's iteration are dropped.
 """
 
 from __future__ import annotations
@@ -98,8 +104,7 @@ class RolloutStats:
         }
         for i, n in enumerate(ep_names):
             s, w = rest[2 * i], rest[2 * i + 1]
-            if w > 0:
-                out["episode"][n] = s / w
+            out["episode"][n] = s / w if w > 0 else math.nan   # NaN: no episode ended
         base = 2 * len(ep_names)
         for i, n in enumerate(term_names):
             out["terms"][n] = rest[base + i] / max(self.steps, 1)

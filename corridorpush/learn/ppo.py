@@ -29,7 +29,9 @@ value loss are left out (the cost critic is then not trained). ``cat``/``both`` 
 Learning rate: Adam, adaptive-KL rule (rsl_rl): with the KL of the minibatch before its step,
 ``lr /= 1.5`` if ``KL > 2 d_targ``, ``lr *= 1.5`` if ``0 < KL < d_targ / 2``, clamped to
 ``[1e-5, 1e-2]``. A minibatch whose loss or gradient norm is not finite is skipped (counted and
-logged, no optimiser step).
+logged, no optimiser step). The update reads loss, KL and gradient norm back once per minibatch
+(one host synchronisation each, for the NaN check and the learning-rate rule); the rollout
+itself never synchronises.
 """
 
 from __future__ import annotations

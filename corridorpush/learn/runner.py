@@ -33,6 +33,7 @@ from torch import nn
 from ..config import SimConfig, TrainConfig, save_configs
 from ..env import Observation
 from . import checkpoint as ckpt_io
+from .checkpoint import load_policy  # noqa: F401  (re-exported for evaluation / export)
 from .logger import RolloutStats, TrainLogger
 from .modules import ActorCritic, CostCritic, EmpiricalNormalization, InferencePolicy
 from .ppo import PPO, validate_train_config
@@ -186,7 +187,7 @@ class OnPolicyRunner:
             elapsed = time.perf_counter() - start
             if time_limit_s is not None and elapsed + 1.5 * (t2 - t0) > time_limit_s:
                 if self.verbose:
-                    print(f"time limit {time_limit_s:.0f} s reached at iteration "
+                    print(f"time limit {time_limit_s:g} s reached at iteration "
                           f"{self.iteration}: stopping with a checkpoint", flush=True)
                 break
         if self.run_dir is not None and len(self.history) > first:
@@ -218,7 +219,8 @@ class OnPolicyRunner:
         record = dict(iteration=self.iteration, env_steps=self.env_steps,
                       wall_time=self.wall_time, collection_time=t_coll, learn_time=t_learn,
                       steps_per_s=self.num_envs * self.cfg.num_steps_per_env / (t_coll + t_learn),
-                      noise_std=float(self.policy.std.detach().mean()), **losses, **self.stats.read())
+                      noise_std=float(self.policy.std.detach().mean()), **losses,
+                      **self.stats.read())
         record["cat_running_max"] = (self.alg.cat.running_max.tolist()
                                      if self.alg.cat is not None else None)
         self.history.append(record)
