@@ -40,6 +40,17 @@ def _resolve_device(device) -> wp.context.Device:
         raise ValueError(f"device = {device!r} is not available; allowed: {avail}") from exc
 
 
+_DYNAMIC = ("_kp", "_kd", "_strength", "_offset", "_lag", "_disturbance")
+"""Sim attributes (Warp arrays) that belong to a resumable state."""
+
+
+def _dataclass_arrays(obj) -> dict[str, wp.array]:
+    import dataclasses
+
+    return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)
+            if isinstance(getattr(obj, f.name), wp.array)}
+
+
 def _quiet_solver(solver) -> None:
     """MuJoCo Warp prints a line per world when the solver or line search hits its iteration cap;
     with thousands of worlds that floods the log (the step is still valid). Turn the prints off."""
@@ -225,6 +236,15 @@ class Sim:
             self.task.observe(self.arrays)
         return self._result.obs
 
+    def randomize_episode_steps(self) -> None:
+        """Spread the envs over the episode: episode_step ~ U{0, ..., max_episode_length - 1}
+        (seeded). Trainers call it once after ``reset()`` so that episodes do not all end on the
+        same step (rsl_rl's ``init_at_random_ep_len``); evaluation does not."""
+        rng = np.random.default_rng(self.seed + 15485863)
+        steps = rng.integers(0, self.max_episode_length, self.num_envs).astype(np.int32)
+        wp.synchronize_device(self.wp_device)
+        self.arrays.episode_step.assign(steps)
+
     def step(self, actions: torch.Tensor) -> StepResult:
         """Advance every env one policy step (decimation physics steps); done envs reset inside."""
         self._check_actions(actions)
@@ -289,12 +309,43 @@ class Sim:
         return out
 
     def state_dict(self) -> dict[str, Any]:
-        return {"task": self.task.state_dict(), "steps": self._steps}
+        """Everything a resumed run needs to continue exactly: curriculum, step count, and the
+        full dynamic state (Newton joint state, MuJoCo's warm start, actuator draws, action
+        history, task buffers, episode sums, RNG counter) as host arrays."""
+        wp.synchronize_device(self.wp_device)
+        arrays = {f"task.{k}": v for k, v in _dataclass_arrays(self.task.arrays).items()}
+        arrays.update({f"sim.{k}": v for k, v in _dataclass_arrays(self.arrays).items()})
+        arrays.update({k: getattr(self, k) for k in _DYNAMIC})
+        arrays["joint_q"], arrays["joint_qd"] = self._s0.joint_q, self._s0.joint_qd
+        d = getattr(self.solver, "mjw_data", None)
+        if d is not None and hasattr(d, "qacc_warmstart"):
+            arrays["qacc_warmstart"] = d.qacc_warmstart
+        return {"task": self.task.state_dict(), "steps": self._steps, "num_envs": self.num_envs,
+                "arrays": {k: v.numpy().copy() for k, v in arrays.items()}}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.task.load_state_dict(state["task"])
         self._steps = int(state.get("steps", 0))
         self.stats.level.fill_(int(self.task.curriculum.level))
+        saved = state.get("arrays")
+        if saved is None:  # curriculum-only state (older checkpoints)
+            return
+        if int(state.get("num_envs", -1)) != self.num_envs:
+            raise ValueError(f"state_dict holds {state.get('num_envs')} envs, this Sim has "
+                             f"{self.num_envs} (num_envs must match to restore the physics)")
+        arrays = {f"task.{k}": v for k, v in _dataclass_arrays(self.task.arrays).items()}
+        arrays.update({f"sim.{k}": v for k, v in _dataclass_arrays(self.arrays).items()})
+        arrays.update({k: getattr(self, k) for k in _DYNAMIC})
+        arrays["joint_q"], arrays["joint_qd"] = self._s0.joint_q, self._s0.joint_qd
+        d = getattr(self.solver, "mjw_data", None)
+        if d is not None and "qacc_warmstart" in saved:
+            arrays["qacc_warmstart"] = d.qacc_warmstart
+        with wp.ScopedDevice(self.wp_device):
+            for k, a in arrays.items():
+                if k in saved:
+                    a.assign(saved[k])
+            newton.eval_fk(self.model, self._s0.joint_q, self._s0.joint_qd, self._s0)
+            self._s1.assign(self._s0)
 
     # ------------------------------------------------------------------------------- internals
     def _check_actions(self, actions) -> None:

@@ -160,6 +160,10 @@ class OnPolicyRunner:
         if self._obs is None:
             with torch.inference_mode():
                 self._obs = self._observe(self.env.reset())
+            # spread episode ends over the horizon (rsl_rl's init_at_random_ep_len), if offered
+            spread = getattr(self.env, "randomize_episode_steps", None)
+            if callable(spread):
+                spread()
         self._train_mode(True)
         total = self.iteration + num_iterations
         for _ in range(num_iterations):
