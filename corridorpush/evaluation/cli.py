@@ -19,10 +19,11 @@ from . import harness, missions, plots, report, usd
 
 
 def _policy_args(p: argparse.ArgumentParser) -> None:
-    src = p.add_mutually_exclusive_group(required=True)
+    src = p.add_mutually_exclusive_group(required=False)
     src.add_argument("--checkpoint", nargs="+", metavar="[NAME=]PATH",
                      help="training checkpoint(s): model_*.pt or a run folder (its model_latest.pt); "
-                          "NAME labels the table column")
+                          "NAME labels the table column (default: the pretrained policy shipped "
+                          "in the package, corridorpush/policies/full.pt)")
     src.add_argument("--policy", choices=("zero", "random", "scripted"),
                      help="a built-in policy instead of a checkpoint")
     p.add_argument("--preset", nargs="+", default=["full"], choices=("full", "noc", "noa"),
@@ -74,6 +75,13 @@ def add_play_parser(subparsers) -> argparse.ArgumentParser:
 def _models(args, num_envs: int, cfg_of) -> list[tuple[str, object, object]]:
     """(name, policy, SimConfig) per model from --checkpoint / --policy and --preset."""
     out = []
+    if not args.checkpoint and not args.policy:
+        shipped = Path(__file__).resolve().parents[1] / "policies" / "full.pt"
+        if not shipped.exists():
+            raise ValueError("no --checkpoint or --policy given and no pretrained policy is "
+                             f"shipped at {shipped}; pass --checkpoint PATH or --policy "
+                             "zero|random|scripted")
+        args.checkpoint = [f"pretrained={shipped}"]
     if args.checkpoint:
         if len(args.preset) not in (1, len(args.checkpoint)):
             raise ValueError(f"--preset needs 1 or {len(args.checkpoint)} values (one per "
