@@ -81,6 +81,7 @@ def time_physics(sim, steps: int, random: bool = True) -> float:
         t0 = time.perf_counter()
         for i in range(steps):
             act.copy_(acts[i % 8])
+            sim._warp_waits_torch()  # the graph reads the actions torch just wrote
             if graph is not None:
                 wp.capture_launch(graph)
             else:

@@ -103,6 +103,10 @@ class Sim:
 
         with wp.ScopedDevice(self.wp_device):
             self._build(cfg, n)
+        # CUDA: Warp runs on its own stream, torch on its current one. Order them with events
+        # (no host sync): Warp waits for torch's pending writes (actions) before each step, and
+        # torch waits for Warp's outputs after it.
+        self._wp_stream = wp.get_stream(self.wp_device) if self.wp_device.is_cuda else None
         self._use_graph = use_graph
         self._graph = None
         self._steps = 0
@@ -226,14 +230,27 @@ class Sim:
         self.task_view = self.task.torch_views()
 
     # ------------------------------------------------------------------------------- API
+    def _torch_stream(self):
+        return wp.stream_from_torch(torch.cuda.current_stream(self.device))
+
+    def _warp_waits_torch(self) -> None:
+        if self._wp_stream is not None:
+            self._wp_stream.wait_stream(self._torch_stream())
+
+    def _torch_waits_warp(self) -> None:
+        if self._wp_stream is not None:
+            self._torch_stream().wait_stream(self._wp_stream)
+
     def reset(self) -> Observation:
         """Reset every env (new spawn, task and actuator draws); returns the first observation."""
+        self._warp_waits_torch()
         with wp.ScopedDevice(self.wp_device):
             self._env_mask.fill_(1)
             self._art_mask.fill_(True)
             self._world_mask.fill_(True)
             self._reset_masked()
             self.task.observe(self.arrays)
+        self._torch_waits_warp()
         return self._result.obs
 
     def randomize_episode_steps(self) -> None:
@@ -249,6 +266,7 @@ class Sim:
         """Advance every env one policy step (decimation physics steps); done envs reset inside."""
         self._check_actions(actions)
         self._action_in_t.copy_(actions)
+        self._warp_waits_torch()
         with wp.ScopedDevice(self.wp_device):
             if not self._use_graph:
                 self._step_body()
@@ -259,6 +277,7 @@ class Sim:
                 self._graph = cap.graph
             else:
                 wp.capture_launch(self._graph)
+        self._torch_waits_warp()
         self._steps += 1
         if self.validate_actions and int(self._bad_action.numpy()[0]) != 0:
             self._bad_action.zero_()
@@ -288,12 +307,14 @@ class Sim:
             raise ValueError(f"env_ids must lie in [0, {self.num_envs})")
         mask = np.zeros(self.num_envs, np.int32)
         mask[ids] = 1
+        self._warp_waits_torch()
         with wp.ScopedDevice(self.wp_device):
             self._env_mask.assign(mask)
             self._art_mask.assign(np.repeat(mask, 2).astype(bool))
             self._world_mask.assign(np.append(mask, 0).astype(bool))
             self._reset_masked()
             self.task.observe(self.arrays)
+        self._torch_waits_warp()
         return self._result.obs
 
     def numpy(self) -> dict[str, np.ndarray]:
