@@ -8,6 +8,9 @@ export WARP_CACHE_PATH=${WARP_CACHE_PATH:-/tmp/warpcache} PYTHONPATH=$PWD:${PYTH
 OUT=${OUT:-/tmp/out}; RUN=/tmp/runs/full; mkdir -p "$OUT" "$RUN"
 TRAIN_S=${TRAIN_S:-400}; TERRAIN=${TERRAIN:-mixed}; ENVS=${ENVS:-4096}
 nvidia-smi --query-gpu=name --format=csv,noheader | tee "$OUT/device.txt"
+if [ -n "${GPUTEST:-}" ]; then
+  python3 -m pytest -q -x -p no:cacheprovider tests/test_gpu.py 2>&1 | tail -n 3
+fi
 if [ -n "${BENCH:-}" ]; then
   python3 bench/env_steps.py --device cuda:0 --envs 4096 --steps 60 --repeats 2 \
       --terrain "$TERRAIN" --out "$OUT" 2>&1 | grep -a "envs \|^|\|Device\|refusing\|Error"

@@ -1,0 +1,47 @@
+"""CUDA checks: run where a CUDA device exists (the GPU machine), skipped elsewhere."""
+
+import pytest
+import torch
+import warp as wp
+
+import corridorpush as cp
+from corridorpush.config import RandomizationConfig, SimConfig
+
+pytestmark = pytest.mark.skipif(not wp.is_cuda_available(), reason="needs a CUDA device")
+
+
+def _cfg():
+    cfg = SimConfig()
+    cfg.terrain.kind = "mixed"
+    cfg.rand = RandomizationConfig.off()
+    cfg.obs.noise = False
+    return cfg
+
+
+def test_cuda_step_matches_cpu_and_stays_on_device():
+    runs = {}
+    for dev in ("cpu", "cuda:0"):
+        sim = cp.Sim(_cfg(), num_envs=4, device=dev, seed=0)
+        sim.reset()
+        a = torch.zeros(4, 12, device=sim.device)
+        for _ in range(25):
+            out = sim.step(a)
+        assert out.reward.device == sim.device and out.obs.actor.device == sim.device
+        runs[dev] = (sim.state.base_pos.cpu().clone(), out.obs.actor.cpu().clone())
+    torch.testing.assert_close(runs["cpu"][0], runs["cuda:0"][0], atol=2e-3, rtol=0)
+    torch.testing.assert_close(runs["cpu"][1], runs["cuda:0"][1], atol=5e-2, rtol=0)
+
+
+def test_torch_sees_each_steps_results_without_explicit_sync():
+    """Stream ordering: actions written by torch reach the graph, outputs reach torch."""
+    sim = cp.Sim(_cfg(), num_envs=4, device="cuda:0", seed=0)
+    sim.reset()
+    a = torch.zeros(4, 12, device=sim.device)
+    last = None
+    for i in range(10):
+        a.fill_(0.5 if i % 2 else -0.5)
+        out = sim.step(a)
+        cur = out.obs.actor[:, -69 + 40:-69 + 52].clone()  # last-action slice of the newest frame
+        assert torch.allclose(cur, torch.full_like(cur, 0.25 * a[0, 0].item()), atol=1e-6)
+        last = cur
+    assert last is not None
