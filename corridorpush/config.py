@@ -28,59 +28,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-# --------------------------------------------------------------------------------------------------
-# Observation layout (the deployment contract). Each entry: (name, dim, scale, noise).
-# Order is Table I's order; one actor frame has 69 values. ``scale`` multiplies the raw quantity,
-# ``noise`` is the half-width of the uniform noise of Table IX, added to the raw quantity *before*
-# scaling (legged_gym convention: noise_vec = noise * scale, added to the scaled value).
-# --------------------------------------------------------------------------------------------------
-ACTOR_TERMS: tuple[tuple[str, int, float, float], ...] = (
-    ("ang_vel", 3, 0.25, 0.2),            # base angular velocity, base frame [rad/s]
-    ("orientation_x", 3, 2.0, 0.01),      # base x-axis in the heading frame (see observations.py)
-    ("quat_sign_inv", 3, 2.0, 0.0),       # w * (x, y, z) of the base tilt quaternion
-    ("front_feet_pos", 4, 1.0, 0.0),      # (x, y) of FL then FR foot in the base frame [m]
-    ("projected_gravity", 3, 5.0, 0.05),  # gravity unit vector in the base frame
-    ("joint_pos", 12, 1.0, 0.01),         # q - q0 [rad], model joint order
-    ("joint_vel", 12, 0.05, 1.5),         # qdot [rad/s]
-    ("last_action", 12, 0.25, 0.0),       # a_{t-1}
-    ("dist_robot_obj", 1, 2.0, 0.05),     # |p_obj - p_r| (planar) [m]
-    ("dist_robot_goal", 1, 1.0, 0.05),    # |p_goal - p_r| [m]
-    ("dist_obj_goal", 1, 1.0, 0.05),      # |p_goal - p_obj| [m]
-    ("obj_pos", 2, 5.0, 0.05),            # p_obj - p_r in the heading frame [m]
-    ("goal_pos", 2, 5.0, 0.05),           # p_goal - p_r in the heading frame [m]
-    ("goal_pos_obj", 2, 5.0, 0.05),       # p_goal - p_obj in the heading frame [m]
-    ("corridor_vertices", 8, 1.0, 0.05),  # 4 vertices - p_r, heading frame, CCW [m]; *masked
-)
-
-CRITIC_TERMS: tuple[tuple[str, int, float], ...] = (
-    ("base_lin_vel", 3, 2.0),          # base linear velocity, base frame [m/s]
-    ("obj_lin_vel", 3, 2.0),           # box linear velocity, heading frame [m/s]
-    ("obj_ang_vel", 3, 0.25),          # box angular velocity, heading frame [rad/s]
-    ("obj_orientation_x", 3, 2.0),     # box x-axis in the heading frame
-    ("orientation_alignment", 1, 2.0),  # dot of box and robot x-axes (world)
-    ("contact_states", 12, 0.05),      # thigh, calf, foot contact per leg (0/1)
-    ("obj_mass", 1, 2.0),              # [kg] (scaled as in Table II)
-    ("obj_com", 3, 1.0),               # CoM offset in the box frame [m]
-    ("obj_dims", 3, 1.0),              # box edge lengths [m]
-    ("edge_dist", 12, 1.0),            # signed distance to each of 4 edges for robot, obj, goal [m]
-    ("edge_normal", 24, 5.0),          # outward unit normal (x, y) per edge per point, heading frame
-    ("base_height", 1, 2.0),           # base height above the terrain under it [m]
-)
-
-ACTOR_FRAME_DIM = sum(t[1] for t in ACTOR_TERMS)  # 69
-CRITIC_PRIV_DIM = sum(t[1] for t in CRITIC_TERMS)  # 69
-
-REWARD_NAMES: tuple[str, ...] = (
-    # Table III, locomotion
-    "stumble", "collision", "has_contact", "base_height", "action_rate", "action_smoothness",
-    "upward", "foot_clearance",
-    # Table IV, navigation
-    "r1_nav_obj", "r2_motion_obj", "r3_nav_robot", "r4_motion_robot", "r5_motion1", "r6_motion2",
-    "r7_motion3", "r8_pos1", "r9_pos2", "r10_pos3", "r11_pos4",
-)
-COST_NAMES: tuple[str, ...] = (
-    "safe_corridor", "box_safe_corridor", "pos_limit", "vel_limit", "torque_limit",
-)
+from .layout import (ACTOR_FRAME_DIM, ACTOR_TERMS, COST_NAMES, CRITIC_PRIV_DIM,  # noqa: F401
+                     CRITIC_TERMS, REWARD_NAMES)
 
 
 def _check_range(name: str, r: tuple[float, float], lo: float = -math.inf, hi: float = math.inf):
@@ -517,67 +466,6 @@ _DATACLASSES = {c.__name__: c for c in (ObservationConfig, RewardConfig, CostCon
                                          RandomizationConfig, CorridorConfig, TerrainConfig)}
 
 
-# ------------------------------------------------------------------------------- presets
-def full(**overrides) -> SimConfig:
-    """The paper's full model: all observations, all rewards."""
-    return dataclasses.replace(SimConfig(), **overrides)
-
-
-def noc(**overrides) -> SimConfig:
-    """NoC ablation: corridor vertex observation masked (*masked = 0)."""
-    base = SimConfig(**overrides)
-    return dataclasses.replace(base, obs=dataclasses.replace(base.obs, corridor_obs=False))
-
-
-def noa(**overrides) -> SimConfig:
-    """NoA ablation: no auxiliary navigation rewards (r_2, r_4..r_11 set to 0)."""
-    base = SimConfig(**overrides)
-    aux = {n: 0.0 for n in REWARD_NAMES if n.startswith("r") and n not in ("r1_nav_obj",
-                                                                          "r3_nav_robot")}
-    return dataclasses.replace(base, reward=dataclasses.replace(base.reward, **aux))
-
-
-PRESETS = {"full": full, "noc": noc, "noa": noa}
-
-
-def preset(name: str, **overrides) -> SimConfig:
-    if name not in PRESETS:
-        raise ValueError(f"preset = {name!r}; allowed: {', '.join(PRESETS)}")
-    return PRESETS[name](**overrides)
-
-
-def save_configs(path: str | Path, sim: SimConfig, train: TrainConfig | None = None,
-                 extra: dict | None = None) -> None:
-    data = {"sim": sim.to_dict(), "train": train.to_dict() if train else None, **(extra or {})}
-    Path(path).write_text(json.dumps(data, indent=2))
-
-
-def load_configs(path: str | Path) -> tuple[SimConfig, TrainConfig | None]:
-    data = json.loads(Path(path).read_text())
-    sim = SimConfig.from_dict(data["sim"])
-    train = TrainConfig.from_dict(data["train"]) if data.get("train") else None
-    return sim, train
-
-
-def apply_overrides(cfg, overrides: list[str]):
-    """Apply ``a.b.c=value`` strings (values parsed as JSON, else kept as strings)."""
-    for item in overrides:
-        if "=" not in item:
-            raise ValueError(f"override {item!r} must look like section.field=value")
-        key, raw = item.split("=", 1)
-        try:
-            value = json.loads(raw)
-        except json.JSONDecodeError:
-            value = raw
-        parts = key.split(".")
-        obj = cfg
-        for p in parts[:-1]:
-            if not hasattr(obj, p):
-                raise ValueError(f"override {key!r}: no section {p!r}")
-            obj = getattr(obj, p)
-        if not hasattr(obj, parts[-1]):
-            raise ValueError(f"override {key!r}: no field {parts[-1]!r}")
-        if isinstance(value, list):
-            value = tuple(tuple(v) if isinstance(v, list) else v for v in value)
-        setattr(obj, parts[-1], value)
-    return cfg
+# presets, config files and overrides live in presets.py (re-exported here)
+from .presets import (PRESETS, apply_overrides, full, load_configs, noa, noc,  # noqa: E402,F401
+                      preset, save_configs)
