@@ -9,7 +9,7 @@ OUT=${OUT:-/tmp/out}; RUN=/tmp/runs/full; mkdir -p "$OUT" "$RUN"
 TRAIN_S=${TRAIN_S:-400}; TERRAIN=${TERRAIN:-mixed}; ENVS=${ENVS:-4096}
 nvidia-smi --query-gpu=name --format=csv,noheader | tee "$OUT/device.txt"
 if [ -n "${GPUTEST:-}" ]; then
-  python3 -m pytest -q -x -p no:cacheprovider tests/test_gpu.py 2>&1 | tail -n 3
+  timeout 90 python3 -m pytest -q -x -p no:cacheprovider tests/test_gpu.py 2>&1 | tail -n 3
 fi
 if [ -n "${BENCH:-}" ]; then
   python3 bench/env_steps.py --device cuda:0 --envs 4096 --steps 60 --repeats 2 \
@@ -34,11 +34,11 @@ PY
 cp "$RUN/progress.csv" "$RUN/config.json" "$OUT/" 2>/dev/null
 grep -a "^\[it" /tmp/train.log > "$OUT/train_progress.log"
 t1=$(date +%s)
-python3 -m corridorpush evaluate --checkpoint full="$RUN/model_latest.pt" --trials 216 \
+timeout ${EVAL_TIMEOUT:-150} python3 -m corridorpush evaluate --checkpoint full="$RUN/model_latest.pt" --trials 216 \
     --device cuda:0 --out /tmp/eval --compare-paper --plot --plot-per-cell 1 > /tmp/eval.log 2>&1
 echo "evaluate exit $? after $(( $(date +%s) - t1 )) s" | tee -a "$OUT/device.txt"
 tail -n 14 /tmp/eval.log
-python3 -m corridorpush play --mission all --checkpoint "$RUN/model_latest.pt" --device cuda:0 \
+timeout ${PLAY_TIMEOUT:-90} python3 -m corridorpush play --mission all --checkpoint "$RUN/model_latest.pt" --device cuda:0 \
     --out /tmp/play --usd --repeats 8 > /tmp/play.log 2>&1
 echo "play exit $?" | tee -a "$OUT/device.txt"; tail -n 8 /tmp/play.log
 tar -C /tmp -czf "$OUT/results.tgz" eval play eval.log play.log train.log 2>/dev/null

@@ -10,7 +10,9 @@ Each constraint ``J_Ck <= d_k`` turns its violation into a probability that the 
 The episode is not actually cut: the learner treats ``delta`` as the chance that it ended after
 this step, i.e. the reward becomes ``(1 - delta_t) r_t`` and the discount of everything after it
 ``gamma (1 - delta_t)`` (see ``storage.compute_gae``). The running maxima are updated every
-policy step on the device (no host synchronisation) and saved with checkpoints.
+policy step on the device (no host synchronisation) and saved with checkpoints. With several
+ranks (``dist``), ``max_n`` runs over the envs of all ranks (an all-reduce of K values per step),
+so every rank holds the same running maxima.
 """
 
 from __future__ import annotations
@@ -24,11 +26,14 @@ CAT_EPS = 1e-6
 
 
 def update_running_max(running_max: torch.Tensor, violation: torch.Tensor, tau: float,
-                       initialized: torch.Tensor) -> torch.Tensor:
+                       initialized: torch.Tensor, dist=None) -> torch.Tensor:
     """(K,) running max, (N, K) violation, () bool -> new (K,) running max.
 
-    ``m <- tau m + (1 - tau) max_n v`` once initialised; ``m <- max_n v`` on the first call."""
+    ``m <- tau m + (1 - tau) max_n v`` once initialised; ``m <- max_n v`` on the first call.
+    ``dist`` (a ``Distributed``): ``max_n`` over the envs of every rank."""
     batch_max = violation.max(dim=0).values.clamp(min=CAT_EPS)
+    if dist is not None:
+        dist.all_reduce_max(batch_max)
     return torch.where(initialized, tau * running_max + (1.0 - tau) * batch_max, batch_max)
 
 
@@ -43,7 +48,7 @@ class ConstraintsAsTerminations:
     """Per-constraint CaT state: running maxima (K,) and the p_max (K,) caps."""
 
     def __init__(self, p_max: Sequence[float], thresholds: Sequence[float], tau: float,
-                 device: torch.device | str):
+                 device: torch.device | str, dist=None):
         if not 0.0 <= tau < 1.0:
             raise ValueError(f"train.cat_tau = {tau}; allowed range [0, 1)")
         if len(p_max) != len(thresholds):
@@ -57,12 +62,13 @@ class ConstraintsAsTerminations:
         self.tau = float(tau)
         self.running_max = torch.zeros(len(p_max), device=device)
         self.initialized = torch.zeros((), dtype=torch.bool, device=device)
+        self.dist = dist
 
     def __call__(self, costs: torch.Tensor) -> torch.Tensor:
         """(N, K) step costs -> (N,) termination probability delta; updates the running max."""
         violation = (costs - self.thresholds).clamp(min=0.0)
         self.running_max.copy_(update_running_max(self.running_max, violation, self.tau,
-                                                  self.initialized))
+                                                  self.initialized, self.dist))
         self.initialized.fill_(True)
         return termination_probability(violation, self.running_max, self.p_max)
 

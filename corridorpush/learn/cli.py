@@ -3,12 +3,18 @@
 The top-level dispatcher calls :func:`add_train_parser` and then ``args.func(args)``
 (= :func:`run_train`); ``python -m corridorpush.learn.cli train ...`` runs it alone.
 
+Under ``torchrun`` (``WORLD_SIZE`` > 1) it trains across the ranks
+(:mod:`corridorpush.learn.distributed`): one env of ``--num-envs`` envs per rank, seeded
+``seed + rank``, on ``cuda:LOCAL_RANK`` (NCCL) or the CPU (``--device cpu``: gloo); rank 0 alone
+prints, logs and writes checkpoints.
+
 Examples::
 
     corridorpush train --num-envs 4096 --max-iterations 1500 --run-dir runs/full
     corridorpush train --preset noc --set train.constraint_method=both --set sim.terrain.kind=flat
     corridorpush train --resume runs/full --time-limit-s 540      # continue up to 1500 in total
     corridorpush train --task toy --num-envs 256 --max-iterations 50 --device cpu
+    torchrun --nproc-per-node 4 -m corridorpush train --num-envs 4096 --run-dir runs/full4
 """
 
 from __future__ import annotations
@@ -23,6 +29,7 @@ import torch
 
 from ..config import PRESETS, SimConfig, TrainConfig, apply_overrides, preset
 from . import checkpoint as ckpt_io
+from . import distributed
 from .runner import OnPolicyRunner
 from .toy import TOY_CAT_P_MAX, PointMassCorridor, ToyConfig
 
@@ -44,9 +51,10 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--preset", choices=tuple(PRESETS), default="full",
                    help="SimConfig preset (Full / NoC / NoA ablations); push only (default: full)")
     p.add_argument("--num-envs", type=int, default=None,
-                   help="parallel envs (default: the config's, 4096 for push, 256 for toy)")
+                   help="parallel envs (per rank under torchrun; default: the config's, 4096 "
+                        "for push, 256 for toy)")
     p.add_argument("--device", default=None, help="torch/Warp device (default: cuda:0 if "
-                   "available, else cpu)")
+                   "available, else cpu; under torchrun cuda:LOCAL_RANK, or cpu with gloo)")
     p.add_argument("--max-iterations", type=int, default=None,
                    help="total learning iterations (train.max_iterations, Table-X default "
                         "1500); a resumed run trains until this total")
@@ -127,49 +135,65 @@ def _configs(args):
 
 
 def run_train(args: argparse.Namespace) -> int:
-    """Run ``corridorpush train``; returns the process exit code (2 on bad input)."""
+    """Run ``corridorpush train``; returns the process exit code (2 on bad input). Under
+    torchrun (``WORLD_SIZE`` > 1) every rank runs this and joins the process group."""
+    ctx = None
     try:
         task, sim, train, toy, ck_path = _configs(args)
         if args.time_limit_s is not None and args.time_limit_s <= 0:
             raise ValueError(f"--time-limit-s {args.time_limit_s}; allowed range (0, inf)")
-        device = args.device or ("cuda:0" if torch.cuda.is_available() else "cpu")
+        if distributed.world_size_from_env() > 1:
+            ctx = distributed.init_from_env(args.device)
+            device = str(ctx.device)
+        else:
+            device = args.device or ("cuda:0" if torch.cuda.is_available() else "cpu")
+        rank = ctx.rank if ctx is not None else 0
+        main_rank = distributed.is_main(ctx)
+        say = (lambda msg: print(msg, flush=True)) if main_rank else (lambda msg: None)
         if args.run_dir is not None:
             run_dir = Path(args.run_dir)
         elif ck_path is not None:
             run_dir = ck_path.parent
         else:
             run_dir = Path("runs") / f"{task}_{time.strftime('%Y%m%d-%H%M%S')}"
+            if ctx is not None:       # the clocks of the ranks may read different seconds
+                run_dir = Path(ctx.broadcast_object(str(run_dir)))
+        env_seed = train.seed + rank
         if task == "toy":
-            env = PointMassCorridor(toy, device=device, seed=train.seed)
+            env = PointMassCorridor(toy, device=device, seed=env_seed)
         else:
             from corridorpush.sim import Sim   # lazy: Warp/Newton start-up only when needed
             # validate_actions=False: no host sync per step; non-finite actions are zeroed by
             # the Sim and counted in info, and the learner's NaN checks see them
-            env = Sim(sim, num_envs=sim.num_envs, device=device, seed=train.seed,
+            env = Sim(sim, num_envs=sim.num_envs, device=device, seed=env_seed,
                       validate_actions=False)
+            if ctx is not None:
+                distributed.sync_curriculum_share(env, ctx)
         extra = {"task": task, "preset": args.preset if task == "push" else None,
                  "toy": toy.to_dict() if toy is not None else None}
         runner = OnPolicyRunner(env, train, run_dir, sim_cfg=sim, extra_config=extra,
                                 log_interval=args.log_interval,
-                                tensorboard=not args.no_tensorboard)
+                                tensorboard=not args.no_tensorboard, dist=ctx)
         if ck_path is not None:
             runner.load(ck_path)
-            print(f"resumed {ck_path} at iteration {runner.iteration}", flush=True)
+            say(f"resumed {ck_path} at iteration {runner.iteration}")
         remaining = train.max_iterations - runner.iteration
         if remaining <= 0:
-            print(f"nothing to do: iteration {runner.iteration} >= train.max_iterations "
-                  f"{train.max_iterations}", flush=True)
+            say(f"nothing to do: iteration {runner.iteration} >= train.max_iterations "
+                f"{train.max_iterations}")
             return 0
-        print(f"training {task} ({env.num_envs} envs, {device}, "
-              f"{train.constraint_method}) for {remaining} iterations into {run_dir}",
-              flush=True)
+        ranks = f" x {ctx.world_size} ranks ({ctx.backend})" if ctx is not None else ""
+        say(f"training {task} ({env.num_envs} envs{ranks}, {device}, "
+            f"{train.constraint_method}) for {remaining} iterations into {run_dir}")
         runner.learn(remaining, time_limit_s=args.time_limit_s)
-        print(f"stopped at iteration {runner.iteration}/{train.max_iterations}; checkpoint "
-              f"{run_dir / ckpt_io.LATEST}", flush=True)
+        say(f"stopped at iteration {runner.iteration}/{train.max_iterations}; checkpoint "
+            f"{run_dir / ckpt_io.LATEST}")
         return 0
     except (ValueError, FileNotFoundError) as e:
         print(f"corridorpush train: error: {e}", file=sys.stderr, flush=True)
         return 2
+    finally:
+        distributed.shutdown(ctx)
 
 
 def main(argv: list[str] | None = None) -> int:

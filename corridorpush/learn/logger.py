@@ -1,7 +1,9 @@
 """Training statistics: device-side accumulation per iteration, TensorBoard, progress.csv, console.
 
 :class:`RolloutStats` adds up everything on the device while the rollout runs (no ``.item()``
-per step) and :meth:`RolloutStats.read` moves it to the host once per iteration.
+per step) and :meth:`RolloutStats.read` moves it to the host once per iteration (with several
+ranks it first sums the accumulators over the ranks, so every rank reads the statistics of all
+envs).
 
 Metric names (TensorBoard tags; the CSV uses the short names in brackets):
 
@@ -79,13 +81,23 @@ class RolloutStats:
         self.steps += 1
         self.samples += reward.shape[0]
 
-    def read(self) -> dict:
-        """Host dict of this iteration's statistics (one device->host transfer)."""
+    def read(self, dist=None) -> dict:
+        """Host dict of this iteration's statistics (one device->host transfer). ``dist`` (a
+        ``Distributed``): of the envs of every rank (one all-reduce; the same keys on every
+        rank, since every rank runs the same env code)."""
         ep_names, term_names = list(self._episode), list(self._terms)
+        n_envs = self.ep_return.shape[0]
         parts = [self._scalars, self._cost_sum, self._viol_count]
         parts += [self._episode[n] for n in ep_names]
-        parts += [self._terms[n].reshape(1) for n in term_names]
-        vals = torch.cat(parts).tolist()
+        # per-step env means, weighted by this rank's env count: sum_r N_r mean_r / sum_r N_r
+        parts += [(self._terms[n] * n_envs).reshape(1) for n in term_names]
+        parts.append(torch.tensor([float(self.samples), float(n_envs)], device=self.device))
+        flat = torch.cat(parts)
+        if dist is not None:
+            dist.all_reduce_sum(flat)
+        vals = flat.tolist()
+        samples, total_envs = vals[-2], vals[-1]
+        vals = vals[:-2]
         fin_ret, fin_len, fin_n, rew_sum, delta_sum = vals[:5]
         k = len(self.cost_names)
         cost_sum, viol = vals[5:5 + k], vals[5 + k:5 + 2 * k]
@@ -94,11 +106,11 @@ class RolloutStats:
             "mean_reward": fin_ret / fin_n if fin_n > 0 else math.nan,
             "mean_episode_length": fin_len / fin_n if fin_n > 0 else math.nan,
             "episodes_finished": fin_n,
-            "mean_step_reward": rew_sum / max(self.samples, 1),
-            "cat_termination_prob": delta_sum / max(self.samples, 1),
-            "violation": {n: viol[i] / max(self.samples, 1)
+            "mean_step_reward": rew_sum / max(samples, 1),
+            "cat_termination_prob": delta_sum / max(samples, 1),
+            "violation": {n: viol[i] / max(samples, 1)
                           for i, n in enumerate(self.cost_names)},
-            "cost_mean": {n: cost_sum[i] / max(self.samples, 1)
+            "cost_mean": {n: cost_sum[i] / max(samples, 1)
                           for i, n in enumerate(self.cost_names)},
             "episode": {}, "terms": {},
         }
@@ -107,7 +119,7 @@ class RolloutStats:
             out["episode"][n] = s / w if w > 0 else math.nan   # NaN: no episode ended
         base = 2 * len(ep_names)
         for i, n in enumerate(term_names):
-            out["terms"][n] = rest[base + i] / max(self.steps, 1)
+            out["terms"][n] = rest[base + i] / (max(self.steps, 1) * max(total_envs, 1))
         return out
 
     def state_dict(self) -> dict:

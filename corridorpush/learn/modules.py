@@ -122,9 +122,17 @@ class EmpiricalNormalization(nn.Module):
         mu  = mu_a + delta * n_b / n
         var = (var_a n_a + var_b n_b + delta^2 n_a n_b / n) / n
 
-    Rows with any non-finite entry are left out of the statistics (so one diverged env cannot
-    poison the normaliser); a batch with no finite row leaves it unchanged. Everything stays on
-    the device: no host synchronisation.
+    The batch enters as its moments shifted by the running mean ``mu_a`` (which keeps float32
+    sums accurate for inputs with a large offset)::
+
+        n_b,   S1 = sum_i (x_i - mu_a),   S2 = sum_i (x_i - mu_a)^2
+        mu_b = mu_a + S1 / n_b,   var_b = S2 / n_b - (S1 / n_b)^2
+
+    Moments add up over batches, so several ranks merge their batches by summing them
+    (:func:`update_normalizers` with a ``Distributed``): every rank then holds the statistics of
+    the union of the ranks' batches. Rows with any non-finite entry are left out of the
+    statistics (so one diverged env cannot poison the normaliser); a batch with no finite row
+    leaves it unchanged. Everything stays on the device: no host synchronisation.
     """
 
     def __init__(self, dim: int, eps: float = 1e-2):
@@ -141,26 +149,56 @@ class EmpiricalNormalization(nn.Module):
         return (x - self.mean) / (self.var.sqrt() + self.eps)
 
     @torch.no_grad()
-    def update(self, x: torch.Tensor) -> None:
-        """Merge the finite rows of ``x`` (B, dim) into the running statistics."""
+    def moments(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, dim) -> (1 + 2 dim,) float64 ``[n_b, S1, S2]`` of the finite rows of ``x``."""
+        if x.dim() != 2 or x.shape[1] != self.dim:
+            raise ValueError(f"EmpiricalNormalization.update: x of shape {tuple(x.shape)}; "
+                             f"expected (B, {self.dim})")
         valid = torch.isfinite(x).all(dim=-1, keepdim=True)            # (B, 1)
-        n_b = valid.sum().to(torch.float64)
-        n_b1 = n_b.clamp(min=1.0).to(x.dtype)
-        xv = torch.where(valid, x, torch.zeros_like(x))
-        mean_b = xv.sum(0) / n_b1
-        var_b = torch.where(valid, (x - mean_b) ** 2, torch.zeros_like(x)).sum(0) / n_b1
+        d = torch.where(valid, x - self.mean, torch.zeros_like(x))      # x - mu_a, 0 if invalid
+        n_b = valid.sum().to(torch.float64).reshape(1)
+        return torch.cat([n_b, d.sum(0).double(), (d * d).sum(0).double()])
+
+    @torch.no_grad()
+    def merge(self, moments: torch.Tensor) -> None:
+        """Fold batch moments ``[n_b, S1, S2]`` (of :meth:`moments`, possibly summed over
+        ranks) into the running statistics."""
+        n_b, s1, s2 = moments[0], moments[1:1 + self.dim], moments[1 + self.dim:]
+        n_b1 = n_b.clamp(min=1.0)
+        d_mean = s1 / n_b1                                  # delta = mu_b - mu_a
+        var_b = (s2 / n_b1 - d_mean ** 2).clamp(min=0.0)
         n_a = self.count
         n = n_a + n_b
-        w_b = (n_b / n.clamp(min=1.0)).to(x.dtype)                      # n_b / n
-        w_ab = (n_a * n_b / n.clamp(min=1.0) ** 2).to(x.dtype)          # n_a n_b / n^2
-        w_a = (n_a / n.clamp(min=1.0)).to(x.dtype)                      # n_a / n
-        delta = mean_b - self.mean
-        new_mean = self.mean + delta * w_b
-        new_var = self.var * w_a + var_b * w_b + delta ** 2 * w_ab
+        n1 = n.clamp(min=1.0)
+        new_mean = self.mean.double() + d_mean * (n_b / n1)
+        new_var = (self.var.double() * (n_a / n1) + var_b * (n_b / n1)
+                   + d_mean ** 2 * (n_a * n_b / n1 ** 2))
         keep = n_b == 0
-        self.mean.copy_(torch.where(keep, self.mean, new_mean))
-        self.var.copy_(torch.where(keep, self.var, new_var))
+        self.mean.copy_(torch.where(keep, self.mean, new_mean.to(self.mean.dtype)))
+        self.var.copy_(torch.where(keep, self.var, new_var.to(self.var.dtype)))
         self.count.copy_(n)
+
+    @torch.no_grad()
+    def update(self, x: torch.Tensor, dist=None) -> None:
+        """Merge the finite rows of ``x`` (B, dim) (of every rank, with ``dist``) into the
+        running statistics."""
+        update_normalizers([(self, x)], dist)
+
+
+@torch.no_grad()
+def update_normalizers(pairs, dist=None) -> None:
+    """Update several :class:`EmpiricalNormalization` s, ``pairs = [(normaliser, x), ...]``,
+    with one all-reduce of their concatenated moments when ``dist`` (a
+    ``corridorpush.learn.distributed.Distributed``) is given."""
+    pairs = [(m, x) for m, x in pairs if isinstance(m, EmpiricalNormalization)]
+    if not pairs:
+        return
+    parts = [m.moments(x) for m, x in pairs]
+    if dist is not None:
+        flat = dist.all_reduce_sum(torch.cat(parts))
+        parts = list(flat.split([p.numel() for p in parts]))
+    for (m, _), mom in zip(pairs, parts):
+        m.merge(mom)
 
 
 class InferencePolicy(nn.Module):

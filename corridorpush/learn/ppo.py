@@ -32,6 +32,12 @@ Learning rate: Adam, adaptive-KL rule (rsl_rl): with the KL of the minibatch bef
 logged, no optimiser step). The update reads loss, KL and gradient norm back once per minibatch
 (one host synchronisation each, for the NaN check and the learning-rate rule); the rollout
 itself never synchronises.
+
+Several ranks (``dist``, see :mod:`corridorpush.learn.distributed`): after ``backward`` the
+gradients are averaged over the ranks together with the minibatch's loss, KL and statistics (one
+all-reduce), then clipped; so every rank takes the same step with the same learning rate, and
+the step equals the single-process one on the union of the ranks' minibatches. NP3O's ReLU is
+gated by the global mean (:func:`np3o_violation_loss` with ``dist``).
 """
 
 from __future__ import annotations
@@ -100,11 +106,21 @@ def cost_surrogate(log_prob, old_log_prob, cost_advantages, clip: float) -> torc
 
 
 def np3o_violation_loss(log_prob, old_log_prob, cost_advantages, cost_violation, clip: float,
-                        kappa: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """L^viol = sum_k kappa max(0, L^{C_k} + mean_i v_ik). Returns (total (), per-k (K,))."""
-    per_k = kappa * torch.relu(cost_surrogate(log_prob, old_log_prob, cost_advantages, clip)
-                               + cost_violation.mean(0))
-    return per_k.sum(), per_k
+                        kappa: float, dist=None) -> tuple[torch.Tensor, torch.Tensor]:
+    """L^viol = sum_k kappa max(0, L^{C_k} + mean_i v_ik). Returns (total (), per-k (K,)).
+
+    With ``dist`` (several ranks, equal minibatch sizes) the argument of the ReLU is the global
+    mean ``g_k = (1/W) sum_r g_k,r``; each rank's loss is ``sum_k kappa 1[g_k > 0] g_k,r``, whose
+    rank-averaged gradient ``kappa 1[g_k > 0] grad g_k`` is the gradient of the global term; the
+    returned per-k values are the global ``kappa max(0, g_k)``."""
+    local = (cost_surrogate(log_prob, old_log_prob, cost_advantages, clip)
+             + cost_violation.mean(0))
+    if dist is None:
+        per_k = kappa * torch.relu(local)
+        return per_k.sum(), per_k
+    g = dist.all_reduce_mean(local.detach().clone())
+    total = (kappa * (g > 0).to(local.dtype) * local).sum()
+    return total, kappa * torch.relu(g)
 
 
 def value_loss(pred, old, returns, clip: float, clipped: bool = True) -> torch.Tensor:
@@ -128,15 +144,16 @@ class PPO:
     """The algorithm: ``act``, ``process_env_step``, ``compute_returns``, ``update``."""
 
     def __init__(self, policy: ActorCritic, cost_critic: CostCritic, cfg: TrainConfig,
-                 cost_thresholds, device: torch.device | str):
-        self.policy, self.cost_critic, self.cfg = policy, cost_critic, cfg
+                 cost_thresholds, device: torch.device | str, dist=None):
+        """``dist``: a ``corridorpush.learn.distributed.Distributed`` to train across ranks."""
+        self.policy, self.cost_critic, self.cfg, self.dist = policy, cost_critic, cfg, dist
         self.device = torch.device(device)
         k = cost_critic.num_costs
         self.thresholds = torch.as_tensor(cost_thresholds, dtype=torch.float32,
                                           device=self.device).reshape(k)
         self.use_np3o = cfg.constraint_method in ("np3o", "both")
         self.cat = (ConstraintsAsTerminations(cfg.cat_p_max, self.thresholds.tolist(),
-                                              cfg.cat_tau, self.device)
+                                              cfg.cat_tau, self.device, dist)
                     if cfg.constraint_method in ("cat", "both") else None)
         self.params = list(policy.parameters()) + list(cost_critic.parameters())
         self.learning_rate = float(cfg.learning_rate)
@@ -177,7 +194,7 @@ class PPO:
     def compute_returns(self, last_critic_obs: torch.Tensor) -> None:
         self.storage.compute_returns(self.policy.evaluate(last_critic_obs),
                                      self.cost_critic(last_critic_obs), self.cfg.gamma,
-                                     self.cfg.lam, self.thresholds)
+                                     self.cfg.lam, self.thresholds, self.dist)
 
     # ------------------------------------------------------------------ update
     def _losses(self, mb: MiniBatch):
@@ -200,14 +217,16 @@ class PPO:
             l_vc = value_loss(self.cost_critic(mb.critic_obs), mb.cost_values, mb.cost_returns,
                               cfg.clip_param)
             l_viol, viol_k = np3o_violation_loss(log_prob, mb.old_log_prob, mb.cost_advantages,
-                                                 mb.cost_violation, cfg.clip_param, self.kappa)
+                                                 mb.cost_violation, cfg.clip_param, self.kappa,
+                                                 self.dist)
             loss = loss + cfg.cost_violation_loss_coef * l_viol + cfg.cost_value_loss_coef * l_vc
         stats = torch.cat([torch.stack([l_r, l_v, entropy, kl, clip_frac, l_vc]).detach(),
                            viol_k.detach()])
         return loss, kl, stats
 
-    def update(self, iteration: int) -> dict:
+    def update(self, iteration: int, indices=None) -> dict:
         """Epochs x minibatches of gradient steps on the stored rollout; clears the storage.
+        ``indices``: the minibatches' flat sample indices (default: ``storage.batch_indices``).
 
         Returns mean losses (``surrogate``, ``value_function``, ``entropy``, ``approx_kl``,
         ``clip_fraction``, ``cost_value_function``, ``cost_violation`` and per constraint
@@ -220,12 +239,21 @@ class PPO:
         n_updates = cfg.num_learning_epochs * cfg.num_mini_batches
         sums = torch.zeros(6 + k, device=self.device)
         done, skipped = 0, 0
-        rollout_finite = bool(self.storage.all_finite())
+        finite = self.storage.all_finite().to(torch.float32).reshape(1)
+        if self.dist is not None:                   # skip on every rank if one is not finite
+            self.dist.all_reduce_min(finite)
+        rollout_finite = bool(finite.item() > 0.5)
         if rollout_finite:
-            for mb in self.storage.mini_batches(cfg.num_mini_batches, cfg.num_learning_epochs):
+            for mb in self.storage.mini_batches(cfg.num_mini_batches, cfg.num_learning_epochs,
+                                                indices):
                 loss, kl, stats = self._losses(mb)
                 self.optimizer.zero_grad(set_to_none=True)
                 loss.backward()
+                if self.dist is not None:
+                    # g <- (1/W) sum_r g_r, with [loss, KL, stats] averaged in the same buffer
+                    avg = self.dist.all_reduce_gradients(
+                        self.params, torch.cat([torch.stack([loss.detach(), kl]), stats]))
+                    loss, kl, stats = avg[0], avg[1], avg[2:]
                 grad_norm = nn.utils.clip_grad_norm_(self.params, cfg.max_grad_norm)
                 loss_v, kl_v, gn_v = torch.stack([loss.detach(), kl, grad_norm]).tolist()
                 if not (math.isfinite(loss_v) and math.isfinite(gn_v)):

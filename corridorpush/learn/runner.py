@@ -17,6 +17,15 @@ iteration, ``env.load_state_dict``, the RNG states and the runner's current obse
 whose ``state_dict`` holds its full state (the toy task) then continues bit-identically on CPU.
 An env that keeps only curriculum/RNG there continues from wherever it is, and its first
 action after a resume is taken on the saved observation.
+
+Several ranks (``dist``: :mod:`corridorpush.learn.distributed`): each rank runs its own env of
+``num_envs`` envs (the same count on every rank) and seeds its RNGs with ``seed + rank``; the
+initial parameters are broadcast from rank 0, and gradients, normaliser statistics, advantage
+statistics, CaT maxima and logged statistics are combined, so every rank holds the same learner
+state. Only rank 0 writes (config, progress, TensorBoard, checkpoints, console). ``env_steps``
+and ``steps_per_s`` count the envs of all ranks. On resume every rank loads the same file; rank
+0 restores its env, observation and RNG exactly, the other ranks only the env's shared state
+(curriculum) and start their envs from reset.
 """
 
 from __future__ import annotations
@@ -34,8 +43,10 @@ from ..config import SimConfig, TrainConfig, save_configs
 from ..env import Observation
 from . import checkpoint as ckpt_io
 from .checkpoint import load_policy  # noqa: F401  (re-exported for evaluation / export)
+from .distributed import rank_seed, shared_env_state
 from .logger import RolloutStats, TrainLogger
-from .modules import ActorCritic, CostCritic, EmpiricalNormalization, InferencePolicy
+from .modules import (ActorCritic, CostCritic, EmpiricalNormalization, InferencePolicy,
+                      update_normalizers)
 from .ppo import PPO, validate_train_config
 
 MAX_BAD_ROLLOUTS = 5
@@ -51,13 +62,15 @@ class OnPolicyRunner:
     ``cost_thresholds`` attribute if it has one, else ``sim_cfg.cost.thresholds`` when
     ``sim_cfg`` is given and has K values, else zeros. ``run_dir=None`` writes nothing.
     After each iteration ``collection_time``/``learn_time`` [s] hold its timing split and
-    ``history`` the list of per-iteration records.
+    ``history`` the list of per-iteration records. ``dist``: a
+    ``corridorpush.learn.distributed.Distributed`` to train across ranks (ranks other than 0
+    then write nothing and print nothing).
     """
 
     def __init__(self, env, train_cfg: TrainConfig, run_dir: str | Path | None = None, *,
                  sim_cfg: SimConfig | None = None, cost_thresholds=None,
                  extra_config: dict | None = None, log_interval: int = 1,
-                 tensorboard: bool = True, verbose: bool = True):
+                 tensorboard: bool = True, verbose: bool = True, dist=None):
         missing = [a for a in _ENV_ATTRS if not hasattr(env, a)]
         if missing:
             raise ValueError(f"env does not implement the VecEnv contract: missing "
@@ -75,7 +88,12 @@ class OnPolicyRunner:
                          num_actions=int(env.num_actions), num_costs=k,
                          cost_names=list(self.cost_names))
         self.thresholds = self._thresholds(cost_thresholds, k)
-        self._seed(train_cfg.seed)
+        self.dist = dist
+        self.rank, self.world_size = (dist.rank, dist.world_size) if dist else (0, 1)
+        if dist is not None:
+            dist.check_equal("num_envs", self.num_envs)
+        self.num_envs_total = self.num_envs * self.world_size
+        self._seed(rank_seed(train_cfg.seed, self.rank))
         c = train_cfg
         self.policy = ActorCritic(self.dims["num_actor_obs"], self.dims["num_critic_obs"],
                                   self.dims["num_actions"], c.actor_hidden_dims,
@@ -86,13 +104,18 @@ class OnPolicyRunner:
                           else nn.Identity())
         self.actor_normalizer = norm(self.dims["num_actor_obs"])
         self.critic_normalizer = norm(self.dims["num_critic_obs"])
-        self.alg = PPO(self.policy, self.cost_critic, c, self.thresholds, self.device)
+        if dist is not None:   # identical start on every rank
+            dist.broadcast_modules(self.policy, self.cost_critic, self.actor_normalizer,
+                                   self.critic_normalizer)
+        self.alg = PPO(self.policy, self.cost_critic, c, self.thresholds, self.device, dist)
         self.alg.init_storage(self.num_envs, self.dims["num_actor_obs"],
                               self.dims["num_critic_obs"], self.dims["num_actions"])
         self.stats = RolloutStats(self.num_envs, self.cost_names, self.thresholds, self.device)
-        self.run_dir = Path(run_dir) if run_dir is not None else None
+        main = dist is None or dist.is_main
+        self.run_dir = Path(run_dir) if run_dir is not None and main else None
         self.extra_config = dict(extra_config or {})
-        self.log_interval, self.tensorboard, self.verbose = log_interval, tensorboard, verbose
+        self.log_interval, self.tensorboard = log_interval, tensorboard
+        self.verbose = verbose and main
         self.logger: TrainLogger | None = None
         self.iteration, self.env_steps, self.wall_time = 0, 0, 0.0
         self.collection_time = self.learn_time = 0.0
@@ -129,8 +152,8 @@ class OnPolicyRunner:
                              f"{self.dims['num_actor_obs']}) and ({self.num_envs}, "
                              f"{self.dims['num_critic_obs']}) from env.num_*_obs")
         if update and self.cfg.empirical_normalization:
-            self.actor_normalizer.update(a)
-            self.critic_normalizer.update(c)
+            update_normalizers([(self.actor_normalizer, a), (self.critic_normalizer, c)],
+                               self.dist)
         return self.actor_normalizer(a), self.critic_normalizer(c)
 
     def _check_step(self, out) -> None:
@@ -158,8 +181,11 @@ class OnPolicyRunner:
                                       stream=None if self.verbose else _Null())
             self._write_config()
         if self._obs is None:
+            # after a resume with several ranks only some ranks reset here: no normaliser
+            # update then (it is collective), the restored statistics normalise the first obs
+            update = self.dist is None or self._resumed_at is None
             with torch.inference_mode():
-                self._obs = self._observe(self.env.reset())
+                self._obs = self._observe(self.env.reset(), update)
             # spread episode ends over the horizon (rsl_rl's init_at_random_ep_len), if offered
             spread = getattr(self.env, "randomize_episode_steps", None)
             if callable(spread):
@@ -189,7 +215,7 @@ class OnPolicyRunner:
             t2 = time.perf_counter()
             self._end_iteration(losses, t1 - t0, t2 - t1, total)
             elapsed = time.perf_counter() - start
-            if time_limit_s is not None and elapsed + 1.5 * (t2 - t0) > time_limit_s:
+            if time_limit_s is not None and self._stop(elapsed + 1.5 * (t2 - t0) > time_limit_s):
                 if self.verbose:
                     print(f"time limit {time_limit_s:g} s reached at iteration "
                           f"{self.iteration}: stopping with a checkpoint", flush=True)
@@ -198,13 +224,20 @@ class OnPolicyRunner:
             self.save()
         return self.history[first:]
 
+    def _stop(self, mine: bool) -> bool:
+        """Stop if any rank must stop (all ranks stop together)."""
+        if self.dist is None:
+            return mine
+        flag = torch.tensor([1.0 if mine else 0.0], device=self.device)
+        return bool(self.dist.all_reduce_max(flag).item() > 0.5)
+
     def _sync(self) -> None:
         if self.device.type == "cuda":
             torch.cuda.synchronize(self.device)
 
     def _end_iteration(self, losses: dict, t_coll: float, t_learn: float, total: int) -> None:
         self.iteration += 1
-        self.env_steps += self.num_envs * self.cfg.num_steps_per_env
+        self.env_steps += self.num_envs_total * self.cfg.num_steps_per_env
         self.collection_time, self.learn_time = t_coll, t_learn
         self.wall_time += t_coll + t_learn
         if not losses["rollout_finite"]:
@@ -222,9 +255,10 @@ class OnPolicyRunner:
                               "minibatch update(s) skipped (non-finite loss or gradient)")
         record = dict(iteration=self.iteration, env_steps=self.env_steps,
                       wall_time=self.wall_time, collection_time=t_coll, learn_time=t_learn,
-                      steps_per_s=self.num_envs * self.cfg.num_steps_per_env / (t_coll + t_learn),
+                      steps_per_s=(self.num_envs_total * self.cfg.num_steps_per_env
+                                   / (t_coll + t_learn)),
                       noise_std=float(self.policy.std.detach().mean()), **losses,
-                      **self.stats.read())
+                      **self.stats.read(self.dist))
         record["cat_running_max"] = (self.alg.cat.running_max.tolist()
                                      if self.alg.cat is not None else None)
         self.history.append(record)
@@ -280,7 +314,8 @@ class OnPolicyRunner:
                 "obs": None if self._obs is None else {"actor": self._obs[0].clone(),
                                                        "critic": self._obs[1].clone()},
                 "counters": {"env_steps": self.env_steps, "wall_time": self.wall_time,
-                             "stats": self.stats.state_dict()}}
+                             "stats": self.stats.state_dict(), "num_envs": self.num_envs,
+                             "world_size": self.world_size}}
 
     def save(self, path: str | Path | None = None) -> Path:
         """Write a checkpoint atomically (default: ``<run_dir>/model_latest.pt``)."""
@@ -312,14 +347,30 @@ class OnPolicyRunner:
             raise ValueError(f"checkpoint {path} does not fit this network configuration: "
                              f"{e}") from e
         self.alg.load_state_dict(ck["algorithm"], load_optimizer)
-        self.env.load_state_dict(ck["env"])
         self.iteration = int(ck["iteration"])
         self.env_steps = int(ck["counters"]["env_steps"])
         self.wall_time = float(ck["counters"]["wall_time"])
-        self.stats.load_state_dict(ck["counters"]["stats"])
-        if ck["obs"] is not None:
-            self._obs = (ck["obs"]["actor"].to(self.device), ck["obs"]["critic"].to(self.device))
-        ckpt_io.set_rng_state(ck["rng"])
+        saved_envs = ck["counters"].get("num_envs")
+        if self.rank == 0 and saved_envs in (None, self.num_envs):
+            # the saved env, its statistics, observation and RNG: the run continues exactly
+            self.env.load_state_dict(ck["env"])
+            self.stats.load_state_dict(ck["counters"]["stats"])
+            if ck["obs"] is not None:
+                self._obs = (ck["obs"]["actor"].to(self.device),
+                             ck["obs"]["critic"].to(self.device))
+            ckpt_io.set_rng_state(ck["rng"])
+        else:
+            # another rank's (or another size of) env: keep only its rank-independent part
+            # (curriculum), start the envs from reset, fresh RNG streams for this rank
+            if self.rank == 0:
+                warnings.warn(f"checkpoint {path} holds {saved_envs} envs, this run has "
+                              f"{self.num_envs}: the learner state is restored, the envs "
+                              "restart from reset")
+            shared = shared_env_state(ck["env"])
+            if shared is not None:
+                self.env.load_state_dict(shared)
+            self._obs = None
+            self._seed(rank_seed(self.cfg.seed, self.rank, self.iteration))
         self._resumed_at = self.iteration
         return ck
 

@@ -60,16 +60,42 @@ def compute_gae(rewards: torch.Tensor, values: torch.Tensor, last_values: torch.
     return advantages + values, advantages
 
 
-def normalize_advantages(adv: torch.Tensor) -> torch.Tensor:
-    """(T, N) -> (T, N): ``(A - mean(A)) / (std(A) + eps)`` over the whole batch."""
-    return (adv - adv.mean()) / (adv.std() + ADV_EPS)
+def batch_mean_std(flat: torch.Tensor, dist=None) -> tuple[torch.Tensor, torch.Tensor]:
+    """(S, K) samples -> (mean (K,), unbiased std (K,)) over the S samples of this rank, or of
+    every rank with ``dist`` (a ``Distributed``), in two passes::
+
+        n = sum_r S_r,   mu = sum_r sum_i x_i / n,   sigma^2 = sum_r sum_i (x_i - mu)^2 / (n - 1)
+
+    (sigma = 0 for a single sample)."""
+    if dist is None:
+        mu = flat.mean(0)
+        return mu, flat.std(0) if flat.shape[0] > 1 else torch.zeros_like(mu)
+    k = flat.shape[1]
+    count = torch.full((1,), float(flat.shape[0]), dtype=flat.dtype, device=flat.device)
+    first = dist.all_reduce_sum(torch.cat([flat.sum(0), count]))
+    n = first[k]
+    mu = first[:k] / n
+    sq = dist.all_reduce_sum(((flat - mu) ** 2).sum(0))
+    sigma = torch.where(n > 1, (sq / (n - 1).clamp(min=1.0)).sqrt(), torch.zeros_like(mu))
+    return mu, sigma
+
+
+def normalize_advantages(adv: torch.Tensor, dist=None) -> torch.Tensor:
+    """(T, N) -> (T, N): ``(A - mean(A)) / (std(A) + eps)`` over the whole batch (of every
+    rank, with ``dist``)."""
+    if dist is None:
+        return (adv - adv.mean()) / (adv.std() + ADV_EPS)
+    mu, sigma = batch_mean_std(adv.reshape(-1, 1), dist)
+    return (adv - mu[0]) / (sigma[0] + ADV_EPS)
 
 
 def normalize_cost_advantages(cost_adv: torch.Tensor, cost_returns: torch.Tensor, gamma: float,
-                              thresholds: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+                              thresholds: torch.Tensor, dist=None
+                              ) -> tuple[torch.Tensor, torch.Tensor]:
     """NP3O per-constraint normalisation. Inputs (T, N, K) and ``thresholds`` d (K,).
 
-    For each constraint k, over all T*N samples: mean mu_k and std sigma_k of A^C_k, then::
+    For each constraint k, over all T*N samples (of every rank, with ``dist``): mean mu_k and
+    std sigma_k of A^C_k, then::
 
         Ahat^C_k = (A^C_k - mu_k) / (sigma_k + eps)
         v_k      = ((1 - gamma) R^C_k - d_k + mu_k) / (sigma_k + eps)
@@ -81,10 +107,7 @@ def normalize_cost_advantages(cost_adv: torch.Tensor, cost_returns: torch.Tensor
     the unnormalised one divided by sigma_k (the ``+ mu_k`` puts back the mean removed from A^C).
     Returns (Ahat^C, v), both (T, N, K).
     """
-    k = cost_adv.shape[-1]
-    flat = cost_adv.reshape(-1, k)
-    mu = flat.mean(0)
-    sigma = flat.std(0) if flat.shape[0] > 1 else torch.zeros_like(mu)
+    mu, sigma = batch_mean_std(cost_adv.reshape(-1, cost_adv.shape[-1]), dist)
     adv_hat = (cost_adv - mu) / (sigma + ADV_EPS)
     violation = ((1.0 - gamma) * cost_returns - thresholds + mu) / (sigma + ADV_EPS)
     return adv_hat, violation
@@ -158,19 +181,20 @@ class RolloutStorage:
         self.step = 0
 
     def compute_returns(self, last_values: torch.Tensor, last_cost_values: torch.Tensor,
-                        gamma: float, lam: float, thresholds: torch.Tensor) -> None:
+                        gamma: float, lam: float, thresholds: torch.Tensor, dist=None) -> None:
         """GAE for rewards (with CaT survival) and costs (true terminations only), then the
-        normalised advantages, per-constraint normalised cost advantages and violations."""
+        normalised advantages, per-constraint normalised cost advantages and violations
+        (normalised with the statistics of every rank's batch when ``dist`` is given)."""
         if self.step != self.num_steps:
             raise RuntimeError(f"compute_returns on a partial rollout ({self.step} of "
                                f"{self.num_steps} steps)")
         self.returns, adv = compute_gae(self.rewards, self.values, last_values, self.dones,
                                         self.time_outs, gamma, lam, self.survive)
-        self.advantages = normalize_advantages(adv)
+        self.advantages = normalize_advantages(adv, dist)
         self.cost_returns, cadv = compute_gae(self.costs, self.cost_values, last_cost_values,
                                               self.dones, self.time_outs, gamma, lam)
         self.cost_advantages, self.cost_violation = normalize_cost_advantages(
-            cadv, self.cost_returns, gamma, thresholds)
+            cadv, self.cost_returns, gamma, thresholds, dist)
 
     def all_finite(self) -> torch.Tensor:
         """() bool on the device: every buffer the update reads is finite."""
@@ -178,15 +202,26 @@ class RolloutStorage:
                 self.advantages, self.cost_returns, self.cost_advantages, self.cost_violation)
         return torch.stack([torch.isfinite(b).all() for b in bufs]).all()
 
-    def mini_batches(self, num_mini_batches: int, num_epochs: int):
-        """Yield ``num_epochs * num_mini_batches`` :class:`MiniBatch` es; a fresh random
-        permutation of the T*N samples each epoch (torch's global RNG); the remainder of
-        T*N // num_mini_batches is dropped."""
+    def batch_indices(self, num_mini_batches: int, num_epochs: int) -> list[torch.Tensor]:
+        """``num_epochs * num_mini_batches`` index tensors into the flattened (T*N) samples, each
+        of ``T*N // num_mini_batches``: a fresh random permutation each epoch (torch's global
+        RNG); the remainder is dropped."""
         total = self.num_steps * self.num_envs
         if not 1 <= num_mini_batches <= total:
             raise ValueError(f"train.num_mini_batches = {num_mini_batches}; allowed range "
                              f"[1, num_envs * num_steps_per_env = {total}]")
         size = total // num_mini_batches
+        out = []
+        for _ in range(num_epochs):
+            perm = torch.randperm(total, device=self.device)
+            out += [perm[i * size:(i + 1) * size] for i in range(num_mini_batches)]
+        return out
+
+    def mini_batches(self, num_mini_batches: int, num_epochs: int, indices=None):
+        """Yield ``num_epochs * num_mini_batches`` :class:`MiniBatch` es (:meth:`batch_indices`),
+        or one per tensor of ``indices`` (flat sample indices in [0, T*N)) when given."""
+        if indices is None:
+            indices = self.batch_indices(num_mini_batches, num_epochs)
         f = lambda x: x.flatten(0, 1)
         flat = dict(actor_obs=f(self.actor_obs), critic_obs=f(self.critic_obs),
                     actions=f(self.actions), old_log_prob=f(self.log_probs), old_mu=f(self.mu),
@@ -194,8 +229,5 @@ class RolloutStorage:
                     advantages=f(self.advantages), cost_values=f(self.cost_values),
                     cost_returns=f(self.cost_returns), cost_advantages=f(self.cost_advantages),
                     cost_violation=f(self.cost_violation))
-        for _ in range(num_epochs):
-            perm = torch.randperm(total, device=self.device)
-            for i in range(num_mini_batches):
-                idx = perm[i * size:(i + 1) * size]
-                yield MiniBatch(**{k: v[idx] for k, v in flat.items()})
+        for idx in indices:
+            yield MiniBatch(**{k: v[idx] for k, v in flat.items()})
