@@ -119,6 +119,10 @@ class EpisodeStats:
         self.share_acc = wp.zeros(2, dtype=wp.float32, device=device)
         self.diverged_total = wp.zeros(1, dtype=wp.int32, device=device)
         self.level = wp.zeros(1, dtype=wp.int32, device=device)
+        self.share_reducer = None
+        """Optional callable on the (2,) torch view of ``share_acc`` (sum of episode shares,
+        episode count), applied in place before the share is read: the distributed trainer sums
+        it over ranks so that every rank's curriculum sees the same share."""
 
     def episode_views(self, reward_names, cost_names) -> dict:
         t = wp.to_torch(self.episode_mean)
@@ -143,6 +147,9 @@ class EpisodeStats:
 
     def pop_r1_share(self) -> float | None:
         """Mean r_1 share of the episodes finished since the last call (host sync), or None."""
+        if self.share_reducer is not None:
+            wp.synchronize_device(self.device)  # Warp's stream wrote the accumulator
+            self.share_reducer(wp.to_torch(self.share_acc))
         acc = self.share_acc.numpy().astype(np.float64)
         self.share_acc.zero_()
         return None if acc[1] <= 0 else float(acc[0] / acc[1])

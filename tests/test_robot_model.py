@@ -32,8 +32,11 @@ TOL = 1e-6
 """Tolerance of this module for numbers read back from the file (m, kg, kg m^2, rad)."""
 
 _REPO = pathlib.Path(__file__).resolve().parents[1]
-_FACTS_PATH = pathlib.Path(os.environ.get("CORRIDORPUSH_GO2_FACTS",
-                                          _REPO.parent / "shared" / "reference" / "go2_facts.json"))
+# the shared reference beside the checkout, else the copy kept with the tests (tests/data)
+_SHARED_FACTS = _REPO.parent / "shared" / "reference" / "go2_facts.json"
+_FACTS_PATH = pathlib.Path(os.environ.get(
+    "CORRIDORPUSH_GO2_FACTS",
+    _SHARED_FACTS if _SHARED_FACTS.exists() else _REPO / "tests" / "data" / "go2_facts.json"))
 _FACT_LINK = {"trunk": "base"}  # our body name -> facts link name (others are equal)
 
 # Default standing pose (config.SimConfig.default_joint_pos), model order FL, FR, RL, RR.

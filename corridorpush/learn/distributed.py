@@ -228,27 +228,20 @@ def shared_env_state(state):
 def sync_curriculum_share(env, ctx: Distributed) -> bool:
     """Make ``env``'s curriculum see the r_1 share of all ranks' episodes.
 
-    ``Sim.step`` calls ``env.stats.pop_r1_share()`` every 24 steps (the same steps on every
-    rank); this wraps that method on the instance so that it first sums the device accumulator
-    ``stats.share_acc`` = (sum of episode shares, episode count) over the ranks: every rank then
-    feeds the same share to ``Curriculum.update`` and holds the same level. Returns False (and
-    changes nothing) for an env without that accumulator (the toy task)."""
+    ``Sim.step`` reads ``env.stats.pop_r1_share()`` every 24 steps (the same steps on every
+    rank); its ``share_reducer`` hook first sums the device accumulator (sum of episode shares,
+    episode count) over the ranks, so every rank feeds the same share to ``Curriculum.update``
+    and holds the same level. Returns False (and changes nothing) for an env without that hook
+    (the toy task)."""
     stats = getattr(env, "stats", None)
-    acc = getattr(stats, "share_acc", None)
-    pop = getattr(stats, "pop_r1_share", None)
-    if acc is None or not callable(pop):
+    if stats is None or not hasattr(stats, "share_reducer"):
         return False
-    import warp as wp
 
-    view = wp.to_torch(acc)                            # (2,) float32, shares Warp's memory
-
-    def pop_r1_share_all_ranks():
-        wp.synchronize_device(acc.device)             # Warp's stream wrote the accumulator
+    def reduce(view: torch.Tensor) -> None:
         ctx.all_reduce_sum(view)
         if view.is_cuda:
             torch.cuda.current_stream(view.device).synchronize()
-        return pop()
 
-    stats.pop_r1_share = pop_r1_share_all_ranks
+    stats.share_reducer = reduce
     return True
 
