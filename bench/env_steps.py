@@ -90,6 +90,50 @@ def time_physics(sim, steps: int, random: bool = True) -> float:
     return sim.num_envs * steps / (time.perf_counter() - t0)
 
 
+def time_split(sim, steps: int) -> dict:
+    """Milliseconds per policy step of each stage, each captured in its own graph and timed
+    alone from a standing start (zero actions): collision (4 x collide), solver (4 x
+    SolverMuJoCo step), sensors + gather, task layer (geometry, rewards, costs, terminations,
+    resampling, observations). Their sum vs the full step shows what the step costs."""
+    sim.reset()
+    cfg, s0, s1 = sim.cfg, sim._s0, sim._s1
+
+    def collide():
+        for _ in range(cfg.decimation):
+            sim.pipeline.collide(s0, sim.contacts)
+
+    def solve():
+        for i in range(cfg.decimation):
+            src, dst = (s0, s1) if i % 2 == 0 else (s1, s0)
+            sim.solver.step(src, dst, sim.control, sim.contacts, cfg.dt,
+                            observables=sim._observables)
+        if cfg.decimation % 2 == 1:
+            s0.assign(s1)
+
+    def task():
+        sim.task.compute(sim.arrays)
+        sim.task.resample(sim.arrays)
+        sim.task.observe(sim.arrays)
+
+    out = {}
+    with wp.ScopedDevice(sim.wp_device):
+        for name, fn in (("collide", collide), ("solver", solve), ("gather", sim._gather),
+                         ("task", task)):
+            fn()
+            graph = None
+            if sim._use_graph:
+                with wp.ScopedCapture(device=sim.wp_device) as cap:
+                    fn()
+                graph = cap.graph
+            wp.synchronize_device(sim.wp_device)
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                wp.capture_launch(graph) if graph is not None else fn()
+            wp.synchronize_device(sim.wp_device)
+            out[name] = 1000.0 * (time.perf_counter() - t0) / steps
+    return out
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--device", default="cuda:0" if wp.is_cuda_available() else "cpu")
@@ -98,6 +142,8 @@ def main(argv=None) -> int:
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--terrain", default="mixed", choices=["flat", "rough", "slope", "mixed"])
     p.add_argument("--out", default=None, help="folder for results.json and results.md")
+    p.add_argument("--split", action="store_true",
+                   help="also time collision, solver, gather and task layer apart (ms per step)")
     args = p.parse_args(argv)
     wp.config.quiet = True
     import corridorpush as cp
@@ -122,6 +168,11 @@ def main(argv=None) -> int:
                "full_zero_all": full0, "physics": med(phys0), "physics_all": phys0,
                "overhead": med(phys0) / med(full0) - 1.0,
                "build_s": build_s, "sanity_s": warm_s, **check}
+        if args.split:
+            row["split_ms"] = time_split(sim, args.steps)
+            print("  ms per policy step: " + ", ".join(f"{k} {v:.2f}"
+                                                     for k, v in row["split_ms"].items()),
+                  flush=True)
         rows.append(row)
         print(f"envs {n:6d}  full(random) {row['full']:12,.0f}  full(zero) {row['full_zero']:12,.0f}"
               f"  physics(zero) {row['physics']:12,.0f}  overhead {100 * row['overhead']:5.1f} %  "
