@@ -305,9 +305,11 @@ class SimConfig:
     """Physics is taken as diverged (env reset, counted) above this base speed [m/s]."""
     solver_iterations: int = 10
     solver_ls_iterations: int = 10
-    quiet_solver: bool = False
+    quiet_solver: bool = True
     """Turn off MuJoCo Warp's per-world "iterations limit reached" prints (a compile-time switch
-    of its kernels: changing it recompiles the solver)."""
+    of its kernels: changing it recompiles the solver). With thousands of worlds they flood the
+    log with thousands of lines a second and slow the step (on the CPU, 500 steps of 8 envs:
+    1.53 s quiet vs 2.12 s printing); the step is valid either way."""
     solver_cone: str = "pyramidal"
     """MuJoCo friction cone, ``pyramidal`` or ``elliptic``."""
     solver_impratio: float = 1.0
