@@ -297,12 +297,17 @@ def test_torchrun_cli_two_ranks_then_resume_in_one(tmp_path, capsys):
     run = tmp_path / "run"
     net = ["--set", "train.actor_hidden_dims=[16,16]", "--set", "train.critic_hidden_dims=[16,16]",
            "--set", f"train.num_steps_per_env={T}", "--device", "cpu", "--num-envs", str(N)]
-    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc-per-node", "2", "--nnodes",
-           "1", "--master-addr", "127.0.0.1", "--master-port", str(free_port()),
-           "-m", "corridorpush", "train", "--task", "toy", "--max-iterations", "2",
-           "--run-dir", str(run), "--no-tensorboard", *net]
-    p = subprocess.run(cmd, capture_output=True, text=True, timeout=180,
-                       env={**os.environ, "OMP_NUM_THREADS": "1"})
+    def launch():
+        cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc-per-node", "2", "--nnodes",
+               "1", "--master-addr", "127.0.0.1", "--master-port", str(free_port()),
+               "-m", "corridorpush", "train", "--task", "toy", "--max-iterations", "2",
+               "--run-dir", str(run), "--no-tensorboard", *net]
+        return subprocess.run(cmd, capture_output=True, text=True, timeout=180,
+                              env={**os.environ, "OMP_NUM_THREADS": "1"})
+
+    p = launch()
+    if p.returncode != 0 and "address already in use" in (p.stdout + p.stderr).lower():
+        p = launch()  # another process took the free port between probe and bind: new port
     assert p.returncode == 0, p.stdout + p.stderr
     # rank 0 alone prints and writes
     assert p.stdout.count("training toy (8 envs x 2 ranks (gloo)") == 1, p.stdout
