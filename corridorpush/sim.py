@@ -248,6 +248,7 @@ class Sim:
             self._env_mask.fill_(1)
             self._art_mask.fill_(True)
             self._world_mask.fill_(True)
+            self._sense()
             self._reset_masked()
             self.task.observe(self.arrays)
         self._torch_waits_warp()
@@ -417,13 +418,18 @@ class Sim:
                           wp.vec2(*r.disturbance_force), self.arrays.episode_step,
                           self.arrays.rng_counter], outputs=[self._disturbance])
 
-    def _gather(self) -> None:
-        a = self.arrays
+    def _sense(self) -> None:
+        """Contact sensors from the last solver step (once per policy step)."""
         self._sensor.update(self._s0, self.contacts, observables=self._observables)
         self._base_sensor.update(self._s0, self.contacts, observables=self._observables)
         self._box_sensor.update(self._s0, self.contacts, observables=self._observables)
         wp.launch(_stats.sum_rows_norm, dim=self.num_envs,
                   inputs=[self._box_sensor.force_matrix], outputs=[self._robot_box_force])
+
+    def _gather(self) -> None:
+        """Newton state + the sensors' last readings -> SimArrays (after physics, and again
+        after resets have moved bodies; the contact readings are not recomputed for that)."""
+        a = self.arrays
         wp.launch(gather.gather_state, dim=self.num_envs,
                   inputs=[_scene.BODIES_PER_WORLD, _scene.COORDS_PER_WORLD,
                           _scene.DOFS_PER_WORLD, _scene.BOX_BODY, self._body_com,
@@ -472,6 +478,7 @@ class Sim:
                               a.rng_counter], outputs=[self._s0.joint_qd])
         self._disturb()
         self._physics()
+        self._sense()
         self._gather()
         if self._has_obstacles:
             self._obstacle_contact.zero_()
