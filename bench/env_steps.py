@@ -93,7 +93,7 @@ def time_physics(sim, steps: int, random: bool = True) -> float:
 def time_split(sim, steps: int) -> dict:
     """Milliseconds per policy step of each stage, each captured in its own graph and timed
     alone from a standing start (zero actions): collision (4 x collide), solver (4 x
-    SolverMuJoCo step), sensors + gather, task layer (geometry, rewards, costs, terminations,
+    SolverMuJoCo step), contact sensors, gather, task layer (geometry, rewards, costs, terminations,
     resampling, observations). Their sum vs the full step shows what the step costs."""
     sim.reset()
     cfg, s0, s1 = sim.cfg, sim._s0, sim._s1
@@ -117,8 +117,8 @@ def time_split(sim, steps: int) -> dict:
 
     out = {}
     with wp.ScopedDevice(sim.wp_device):
-        for name, fn in (("collide", collide), ("solver", solve), ("gather", sim._gather),
-                         ("task", task)):
+        for name, fn in (("collide", collide), ("solver", solve), ("sensors", sim._sense),
+                         ("gather", sim._gather), ("task", task)):
             fn()
             graph = None
             if sim._use_graph:
