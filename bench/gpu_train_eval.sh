@@ -9,7 +9,8 @@ OUT=${OUT:-/tmp/out}; RUN=/tmp/runs/full; mkdir -p "$OUT" "$RUN"
 TRAIN_S=${TRAIN_S:-400}; TERRAIN=${TERRAIN:-mixed}; ENVS=${ENVS:-4096}
 nvidia-smi --query-gpu=name --format=csv,noheader | tee "$OUT/device.txt"
 if [ -n "${GPUTEST:-}" ]; then
-  timeout 90 python3 -m pytest -q -x -p no:cacheprovider tests/test_gpu.py 2>&1 | tail -n 3
+  timeout 90 python3 -m pytest -q -x -p no:cacheprovider tests/test_gpu.py > "$OUT/gputest.log" 2>&1
+  echo "gpu tests exit $?"; tail -n 3 "$OUT/gputest.log"
 fi
 if [ -n "${BENCH:-}" ]; then
   python3 bench/env_steps.py --device cuda:0 --envs 4096 --steps 60 --repeats 2 \
