@@ -144,14 +144,26 @@ def main(argv=None) -> int:
     p.add_argument("--out", default=None, help="folder for results.json and results.md")
     p.add_argument("--split", action="store_true",
                    help="also time collision, solver, gather and task layer apart (ms per step)")
+    p.add_argument("--variant", action="append", default=[], metavar="NAME:KEY=VALUE[,KEY=VALUE]",
+                   help="a SimConfig variant timed in the same run, e.g. "
+                        "'coarse:terrain.resolution=0.4' or 'fewiter:solver_iterations=2,"
+                        "solver_ls_iterations=4' (repeatable; the defaults always run first)")
     args = p.parse_args(argv)
     wp.config.quiet = True
     import corridorpush as cp
+    from corridorpush.config import apply_overrides
 
+    variants = [("default", [])]
+    for spec in args.variant:
+        name, _, kv = spec.partition(":")
+        if not name or not kv:
+            raise SystemExit(f"--variant {spec!r}: expected NAME:KEY=VALUE[,KEY=VALUE]")
+        variants.append((name, kv.split(",")))
     rows = []
-    for n in args.envs:
+    for (vname, overrides), n in ((v, n) for v in variants for n in args.envs):
         cfg = cp.SimConfig()
         cfg.terrain.kind = args.terrain
+        apply_overrides(cfg, overrides)
         t0 = time.perf_counter()
         sim = cp.Sim(cfg, num_envs=n, device=args.device, seed=0, validate_actions=False)
         build_s = time.perf_counter() - t0
@@ -164,7 +176,7 @@ def main(argv=None) -> int:
         full0 = [time_full(sim, args.steps, False) for _ in range(args.repeats)]
         phys0 = [time_physics(sim, args.steps, False) for _ in range(args.repeats)]
         med = statistics.median
-        row = {"envs": n, "full": med(full), "full_all": full, "full_zero": med(full0),
+        row = {"variant": vname, "overrides": overrides, "envs": n, "full": med(full), "full_all": full, "full_zero": med(full0),
                "full_zero_all": full0, "physics": med(phys0), "physics_all": phys0,
                "overhead": med(phys0) / med(full0) - 1.0,
                "build_s": build_s, "sanity_s": warm_s, **check}
@@ -174,7 +186,7 @@ def main(argv=None) -> int:
                                                      for k, v in row["split_ms"].items()),
                   flush=True)
         rows.append(row)
-        print(f"envs {n:6d}  full(random) {row['full']:12,.0f}  full(zero) {row['full_zero']:12,.0f}"
+        print(f"{vname:10s} envs {n:6d}  full(random) {row['full']:12,.0f}  full(zero) {row['full_zero']:12,.0f}"
               f"  physics(zero) {row['physics']:12,.0f}  overhead {100 * row['overhead']:5.1f} %  "
               f"(build {build_s:.0f} s, first steps {warm_s:.0f} s, height "
               f"{check['mean_base_height']:.3f} m)", flush=True)
@@ -183,11 +195,11 @@ def main(argv=None) -> int:
     name = dev.name if dev.is_cuda else "cpu"
     lines = [f"Device: {name} ({args.device}), terrain {args.terrain}, {args.steps} policy steps "
              f"x {args.repeats} repeats (median, range).", "",
-             "| envs | full step, random actions | full step, zero actions | bare physics, zero "
-             "actions | task-layer overhead |", "|---:|---:|---:|---:|---:|"]
+             "| variant | envs | full step, random actions | full step, zero actions | "
+             "bare physics, zero actions | task-layer overhead |", "|---|---:|---:|---:|---:|---:|"]
     rng = lambda v: f"{statistics.median(v):,.0f} ({min(v):,.0f}-{max(v):,.0f})"  # noqa: E731
     for r in rows:
-        lines.append(f"| {r['envs']} | {rng(r['full_all'])} | {rng(r['full_zero_all'])} | "
+        lines.append(f"| {r['variant']} | {r['envs']} | {rng(r['full_all'])} | {rng(r['full_zero_all'])} | "
                      f"{rng(r['physics_all'])} | {100 * r['overhead']:.1f} % |")
     print("\n".join(lines))
     if args.out:
