@@ -24,7 +24,7 @@ import warp as wp
 import newton
 
 from . import scene as _scene
-from .config import COST_NAMES, REWARD_NAMES, SimConfig
+from .config import ACTOR_FRAME_DIM, COST_NAMES, CRITIC_PRIV_DIM, REWARD_NAMES, SimConfig
 from .env import Observation, StepResult
 from .kernels import actuation, gather, resets
 from .kernels import stats as _stats
@@ -88,9 +88,7 @@ class Sim:
         self.cfg = cfg
         self.num_envs = n = cfg.num_envs
         self.wp_device = _resolve_device(device)
-        self.device = torch.device(str(self.wp_device).replace("cuda", "cuda"))
-        if self.wp_device.is_cpu:
-            self.device = torch.device("cpu")
+        self.device = torch.device("cpu" if self.wp_device.is_cpu else str(self.wp_device))
         self.seed = int(seed)
         self.validate_actions = validate_actions
         self.dt = cfg.policy_dt
@@ -98,8 +96,8 @@ class Sim:
         self.num_actions = 12
         self.cost_names = COST_NAMES
         self.reward_names = REWARD_NAMES
-        self.num_actor_obs = cfg.obs.history_length * 69
-        self.num_critic_obs = 138
+        self.num_actor_obs = cfg.obs.history_length * ACTOR_FRAME_DIM
+        self.num_critic_obs = CRITIC_PRIV_DIM + ACTOR_FRAME_DIM
 
         with wp.ScopedDevice(self.wp_device):
             self._build(cfg, n)
