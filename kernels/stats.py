@@ -21,6 +21,7 @@ def accumulate_done(
     # Data in:
     done: wp.array(dtype=wp.int32),
     diverged: wp.array(dtype=wp.int32),
+    final_reached: wp.array(dtype=wp.int32),
     episode_sums: wp.array2d(dtype=wp.float32),
     episode_step: wp.array(dtype=wp.int32),
     # Data out:
@@ -35,6 +36,12 @@ def accumulate_done(
     c = episode_sums.shape[1]
     for k in range(c):
         wp.atomic_add(step_sum_out, k, episode_sums[e, k])
+    # training-task arrival (box at the final goal when the episode ends) and success (arrival
+    # with robot and box inside the corridor at every step): the learning curve's y-axis
+    arrived = wp.where(final_reached[e] != 0, 1.0, 0.0)
+    wp.atomic_add(step_sum_out, c, arrived)
+    wp.atomic_add(step_sum_out, c + 1, wp.where(episode_sums[e, outside_col] > 0.0, 0.0,
+                                                arrived))
     steps = float(wp.max(episode_step[e], 1))
     wp.atomic_add(step_count_out, 0, 1.0)
     wp.atomic_add(share_acc_out, 0, episode_sums[e, r1_col] / steps)
@@ -109,7 +116,8 @@ class EpisodeStats:
     """Device accumulators for the episodes that end at each step."""
 
     def __init__(self, num_envs: int, num_rewards: int, num_costs: int, device):
-        self.num_cols = num_rewards + num_costs + 2
+        self.num_sums = num_rewards + num_costs + 2   # TaskArrays.episode_sums columns
+        self.num_cols = self.num_sums + 2             # + arrival, success
         self.r1_col = num_rewards + num_costs
         self.outside_col = self.r1_col + 1
         self.device = device
@@ -126,7 +134,8 @@ class EpisodeStats:
 
     def episode_views(self, reward_names, cost_names) -> dict:
         t = wp.to_torch(self.episode_mean)
-        names = tuple(reward_names) + tuple(cost_names) + ("r1_sum", "steps_outside")
+        names = tuple(reward_names) + tuple(cost_names) + ("r1_sum", "steps_outside", "arrival",
+                                                           "success")
         out = {f"rew_{n}" if i < len(reward_names) else
                (f"cost_{n}" if i < len(reward_names) + len(cost_names) else n): t[i]
                for i, n in enumerate(names)}
@@ -139,7 +148,7 @@ class EpisodeStats:
         n = task_arrays.done.shape[0]
         wp.launch(accumulate_done, dim=n,
                   inputs=[self.r1_col, self.outside_col, task_arrays.done, task_arrays.diverged,
-                          task_arrays.episode_sums, episode_step],
+                          task_arrays.final_reached, task_arrays.episode_sums, episode_step],
                   outputs=[self.step_sum, self.step_count, self.share_acc, self.diverged_total],
                   device=self.device)
         wp.launch(finish_means, dim=self.num_cols, inputs=[self.step_sum, self.step_count],

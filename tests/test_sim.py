@@ -262,3 +262,26 @@ def test_config_round_trip_and_presets():
     with pytest.raises(ValueError, match="preset"):
         cp.preset("nope")
     assert math.isclose(SimConfig().policy_dt, 0.02) and SimConfig().max_episode_steps == 1000
+
+
+def test_episode_arrival_and_success_rates():
+    """info["episode"]["arrival"/"success"]: share of finished episodes that end with the box at
+    the final goal, and that did so with robot and box inside the corridor at every step."""
+    sim = make(quiet_cfg(episode_length_s=0.2))  # 10 policy steps
+    sim.reset()
+    half = 0.5 * sim.scene.params.box_size[:, 0]
+    box = np.stack([0.75 + half, np.zeros(N)], axis=1)
+    wide = np.array([[-1.0, -1.5], [4.0, -1.5], [4.0, 1.5], [-1.0, 1.5]])
+    ahead = np.array([[0.5, -1.5], [4.0, -1.5], [4.0, 1.5], [0.5, 1.5]])  # robot (x = 0) outside
+    corridors = np.stack([wide, ahead, wide, wide])
+    goals = box.copy()
+    goals[2:] = [[3.5, 0.0], [3.5, 0.5]]  # envs 2, 3: goal far away
+    sim.set_task(np.arange(N), corridors, goals, robot_pose=np.zeros((N, 3)), box_pos=box)
+    zero = torch.zeros(N, 12)
+    for _ in range(10):
+        out = sim.step(zero)
+    assert out.time_out.all()
+    ep = out.info["episode"]
+    # arrival: envs 0, 1 of 4; success: env 0 only (env 1's robot stood outside its corridor)
+    assert float(ep["arrival"]) == pytest.approx(0.5)
+    assert float(ep["success"]) == pytest.approx(0.25)
