@@ -227,6 +227,10 @@ class CorridorConfig:
     goal_tolerance: float = 0.25
     """Box within this planar distance of the local goal counts as reached [m]."""
     resample_on_reach: bool = True
+    corner_fraction: float = 0.0
+    """Share of training resets that draw a perpendicular-turn task instead (two corridors at a
+    right angle, the paper's stated failure case; see kernels/corridor.py store_corner_task).
+    0 = the paper's training distribution."""
 
     def validate(self):
         if len(self.zeta_levels) != len(self.margin_levels) or \
@@ -245,6 +249,7 @@ class CorridorConfig:
         _check_value("corridor.goal_angle", self.goal_angle, 0.0, math.pi)
         _check_value("corridor.goal_tolerance", self.goal_tolerance, 0.0, 5.0, lo_open=True)
         _check_value("corridor.curriculum_momentum", self.curriculum_momentum, 0.0, 1.0)
+        _check_value("corridor.corner_fraction", self.corner_fraction, 0.0, 1.0)
 
 
 @dataclass

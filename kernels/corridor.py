@@ -223,6 +223,52 @@ def store_training_corridor(env: int, u_alpha: float, u_margin: float, goal_tole
     return 0
 
 
+CORNER_STANCE = wp.constant(0.6)
+"""Corner tasks: the robot's pushing stance behind the box at the turn, beyond its half size [m]."""
+
+
+@wp.func
+def union_bounds(a: wp.vec4, b: wp.vec4) -> wp.vec4:
+    """Smallest (u_lo, u_hi, v_lo, v_hi) holding both bounds (same origin and direction)."""
+    return wp.vec4(wp.min(a[0], b[0]), wp.max(a[1], b[1]), wp.min(a[2], b[2]), wp.max(a[3], b[3]))
+
+
+@wp.func
+def store_corner_task(env: int, u_l1: float, u_l2: float, u_side: float, m: float,
+                      box_half: float, p_r: wp.vec2, p_obj: wp.vec2,
+                      final_goal_out: wp.array(dtype=wp.vec2),
+                      corridor_out: wp.array2d(dtype=wp.vec2),
+                      local_goal_out: wp.array(dtype=wp.vec2),
+                      seq_vertices_out: wp.array3d(dtype=wp.vec2),
+                      seq_goals_out: wp.array2d(dtype=wp.vec2)) -> int:
+    """A perpendicular-turn training task (the paper's failure case, CorridorConfig.corner_fraction):
+    push on along d0 = unit(p_obj - p_r) for L1 ~ U[0.8, 1.6] m to the turn c, then along
+    n = +-perp(d0) for L2 ~ U[0.8, 2.0] m to the final goal g. Corridor 0 holds robot, box and c
+    (local goal c); corridor 1 holds c, g, the robot behind the box at the turn (c - d0 s) and the
+    pushing stance for the new direction (c - n s), s = box_half + CORNER_STANCE, so the robot can
+    walk round the box inside the corridors. Both are grown by m. Returns the sequence length 2."""
+    d0 = push_direction(p_r, p_obj, p_obj)
+    c = p_obj + (0.8 + 0.8 * u_l1) * d0
+    n = perp(d0)
+    if u_side < 0.5:
+        n = -n
+    g = c + (0.8 + 1.2 * u_l2) * n
+    b0 = corridor_bounds(p_r, p_obj, c, d0, m)
+    st = box_half + CORNER_STANCE
+    b1 = union_bounds(corridor_bounds(c - st * n, c, g, n, m),
+                      corridor_bounds(c - st * d0, c, g, n, m))
+    for i in range(4):
+        v0 = corridor_vertex(p_obj, d0, b0, i)
+        corridor_out[env, i] = v0
+        seq_vertices_out[env, 0, i] = v0
+        seq_vertices_out[env, 1, i] = corridor_vertex(c, n, b1, i)
+    seq_goals_out[env, 0] = c
+    seq_goals_out[env, 1] = g
+    local_goal_out[env] = c
+    final_goal_out[env] = g
+    return 2
+
+
 @wp.func
 def copy_sequence_corridor(env: int, k: int, seq_vertices: wp.array3d(dtype=wp.vec2),
                            seq_goals: wp.array2d(dtype=wp.vec2),
@@ -240,16 +286,19 @@ def reset_corridor(
     # Model:
     seed: int,
     goal_tolerance: float,
+    corner_fraction: float,
     # Data in:
     rng_counter: wp.array(dtype=int),
     env_mask: wp.array(dtype=int),
     external: wp.array(dtype=int),
     base_pos: wp.array(dtype=wp.vec3),
     box_pos: wp.array(dtype=wp.vec3),
-    final_goal: wp.array(dtype=wp.vec2),
+    box_size: wp.array(dtype=wp.vec3),
     zeta: wp.array(dtype=float),
     margin_range: wp.array(dtype=float),
-    # Data out (seq_* are read for external envs, written for training envs):
+    # Data out (seq_* are read for external envs, written for training envs; final_goal is
+    # rewritten for corner tasks):
+    final_goal: wp.array(dtype=wp.vec2),
     seq_vertices_out: wp.array3d(dtype=wp.vec2),
     seq_goals_out: wp.array2d(dtype=wp.vec2),
     seq_len_out: wp.array(dtype=int),
@@ -258,7 +307,9 @@ def reset_corridor(
     local_goal_out: wp.array(dtype=wp.vec2),
 ):
     """First corridor of an episode for envs with env_mask = 1: external envs take sequence entry 0,
-    training envs draw a sub-goal and corridor (sequence of length 1). Positions env-local [m]."""
+    training envs draw a sub-goal and corridor (sequence of length 1), or with probability
+    ``corner_fraction`` a perpendicular-turn task (sequence of length 2, store_corner_task).
+    Positions env-local [m]."""
     env = wp.tid()
     if env_mask[env] == 0:
         return
@@ -269,6 +320,18 @@ def reset_corridor(
     state = task_sampling.rng_state(seed, env, rng_counter[0])
     u_alpha = wp.randf(state)
     u_margin = wp.randf(state)
+    u_corner = wp.randf(state)
+    seq_index_out[env] = 0
+    if u_corner < corner_fraction:
+        m = task_sampling.margin_from_uniform(u_margin, margin_range[0], margin_range[1])
+        u1 = wp.randf(state)
+        u2 = wp.randf(state)
+        u3 = wp.randf(state)
+        half = 0.5 * wp.max(box_size[env][0], box_size[env][1])
+        seq_len_out[env] = store_corner_task(env, u1, u2, u3, m, half, xy(base_pos[env]),
+                                             xy(box_pos[env]), final_goal, corridor_out,
+                                             local_goal_out, seq_vertices_out, seq_goals_out)
+        return
     seq_index_out[env] = store_training_corridor(
         env, u_alpha, u_margin, goal_tolerance, xy(base_pos[env]), xy(box_pos[env]),
         final_goal[env], zeta[0], margin_range[0], margin_range[1], corridor_out, local_goal_out,
@@ -309,7 +372,7 @@ def resample_corridor(
     env = wp.tid()
     if goal_reached[env] == 0 or done[env] != 0:
         return
-    if external[env] != 0:
+    if external[env] != 0 or seq_len[env] > 1:  # planner sequences and corner tasks step on
         k = seq_index_out[env]
         if k + 1 < seq_len[env]:
             seq_index_out[env] = copy_sequence_corridor(env, k + 1, seq_vertices_out,
@@ -350,10 +413,11 @@ def launch_reset_corridor(cfg: CorridorConfig, seed: int, sim, task, env_mask: w
     """First corridor of the episode for the envs of env_mask ((N,) int32, 1 = reset)."""
     wp.launch(reset_corridor, dim=task.corridor.shape[0],
               inputs=[task_sampling.salted_seed(seed, task_sampling.SALT_RESET_CORRIDOR),
-                      float(cfg.goal_tolerance), sim.rng_counter, env_mask, task.external,
-                      sim.base_pos, sim.box_pos, task.final_goal, task.zeta, task.margin_range],
-              outputs=[task.seq_vertices, task.seq_goals, task.seq_len, task.seq_index,
-                       task.corridor, task.local_goal],
+                      float(cfg.goal_tolerance), float(cfg.corner_fraction), sim.rng_counter,
+                      env_mask, task.external, sim.base_pos, sim.box_pos, sim.box_size,
+                      task.zeta, task.margin_range],
+              outputs=[task.final_goal, task.seq_vertices, task.seq_goals, task.seq_len,
+                       task.seq_index, task.corridor, task.local_goal],
               device=task.corridor.device)
 
 

@@ -1,0 +1,90 @@
+"""Perpendicular-turn training tasks (CorridorConfig.corner_fraction), the paper's failure case.
+
+Each corner task is two CCW corridors at a right angle: the first holds robot and box and ends at
+the turn (its local goal), the second holds the turn, the final goal and both pushing stances; on
+reaching the turn the env steps to the second corridor like a planner's sequence."""
+
+import numpy as np
+import pytest
+import torch
+
+import corridorpush as cp
+from corridorpush.config import RandomizationConfig, SimConfig
+
+N = 4
+TOL = 1e-4  # geometry tolerance [m] of this module (float32 corridor arithmetic)
+
+
+def inside(p, quad):
+    e = np.roll(quad, -1, axis=0) - quad
+    n = np.stack([e[:, 1], -e[:, 0]], 1) / np.linalg.norm(e, axis=1, keepdims=True)
+    return bool(np.max(np.einsum("ij,ij->i", p[None] - quad, n)) <= TOL)
+
+
+def ccw_convex(quad):
+    e = np.roll(quad, -1, axis=0) - quad
+    cross = e[:, 0] * np.roll(e, -1, axis=0)[:, 1] - e[:, 1] * np.roll(e, -1, axis=0)[:, 0]
+    return bool((cross > 0).all())
+
+
+@pytest.fixture(scope="module")
+def sim():
+    cfg = SimConfig()
+    cfg.terrain.kind = "flat"
+    cfg.rand = RandomizationConfig.off()
+    cfg.corridor.corner_fraction = 1.0
+    s = cp.Sim(cfg, num_envs=N, device="cpu", seed=5)
+    s.reset()
+    return s
+
+
+def test_corner_tasks_are_two_perpendicular_corridors(sim):
+    v = sim.task_view
+    seq = sim.task.torch_views()
+    sv = sim.task.arrays.seq_vertices.numpy()
+    sg = sim.task.arrays.seq_goals.numpy()
+    assert (v["seq_len"].numpy() == 2).all() and (v["seq_index"].numpy() == 0).all()
+    robot, box = sim.state.base_pos[:, :2].numpy(), sim.state.box_pos[:, :2].numpy()
+    for e in range(N):
+        c0, c1, turn, goal = sv[e, 0], sv[e, 1], sg[e, 0], sg[e, 1]
+        assert ccw_convex(c0) and ccw_convex(c1)
+        assert inside(robot[e], c0) and inside(box[e], c0) and inside(turn, c0)
+        assert inside(turn, c1) and inside(goal, c1)
+        # the robot's stance behind the box at the turn is in the second corridor too
+        d0 = (turn - box[e]) / np.linalg.norm(turn - box[e])
+        half = 0.5 * sim.scene.params.box_size[e, 0]
+        assert inside(turn - (half + 0.6) * d0, c1)
+        # the turn is a right angle, lengths as documented
+        d1 = (goal - turn) / np.linalg.norm(goal - turn)
+        assert abs(float(d0 @ d1)) < 1e-4
+        assert 0.8 - TOL <= np.linalg.norm(turn - box[e]) <= 1.6 + TOL
+        assert 0.8 - TOL <= np.linalg.norm(goal - turn) <= 2.0 + TOL
+        np.testing.assert_allclose(v["final_goal"][e].numpy(), goal, atol=TOL)
+        np.testing.assert_allclose(v["local_goal"][e].numpy(), turn, atol=TOL)
+    assert seq["external"].sum() == 0  # still training envs
+
+
+def test_reaching_the_turn_switches_to_the_second_corridor(sim):
+    a, t = sim.arrays, sim.task
+    sg = t.arrays.seq_goals.numpy()
+    box = sim.state.box_pos.clone()
+    box[:, :2] = torch.as_tensor(sg[:, 0])  # every box at its turn (task state only)
+    sim.state.box_pos.copy_(box)
+    t.compute(a)
+    assert (t.torch_views()["goal_reached"].numpy() == 1).all()
+    t.arrays.done.zero_()
+    t.resample(a)
+    v = sim.task_view
+    assert (v["seq_index"].numpy() == 1).all()
+    np.testing.assert_allclose(v["corridor"].numpy(), t.arrays.seq_vertices.numpy()[:, 1], atol=TOL)
+    np.testing.assert_allclose(v["local_goal"].numpy(), sg[:, 1], atol=TOL)
+    # on the last corridor a second reach changes nothing
+    t.resample(a)
+    assert (v["seq_index"].numpy() == 1).all()
+
+
+def test_corner_fraction_range_checked():
+    cfg = SimConfig()
+    cfg.corridor.corner_fraction = 1.5
+    with pytest.raises(ValueError, match="corridor.corner_fraction"):
+        cfg.validate()
