@@ -105,6 +105,9 @@ class Sim:
         # (no host sync): Warp waits for torch's pending writes (actions) before each step, and
         # torch waits for Warp's outputs after it.
         self._wp_stream = wp.get_stream(self.wp_device) if self.wp_device.is_cuda else None
+        # (torch stream handle, its Warp wrapper): wrapped once, so that each wait re-records the
+        # wrapper's cached event instead of creating a stream object and an event every step
+        self._ts_cache = None
         self._use_graph = use_graph
         self._graph = None
         self._steps = 0
@@ -229,7 +232,11 @@ class Sim:
 
     # ------------------------------------------------------------------------------- API
     def _torch_stream(self):
-        return wp.stream_from_torch(torch.cuda.current_stream(self.device))
+        """torch's current stream as a Warp stream (wrapped once per torch stream)."""
+        ts = torch.cuda.current_stream(self.device)
+        if self._ts_cache is None or self._ts_cache[0] != ts.cuda_stream:
+            self._ts_cache = (ts.cuda_stream, wp.stream_from_torch(ts))
+        return self._ts_cache[1]
 
     def _warp_waits_torch(self) -> None:
         if self._wp_stream is not None:
