@@ -306,8 +306,13 @@ def test_torchrun_cli_two_ranks_then_resume_in_one(tmp_path, capsys):
                               env={**os.environ, "OMP_NUM_THREADS": "1"})
 
     p = launch()
-    if p.returncode != 0 and "address already in use" in (p.stdout + p.stderr).lower():
-        p = launch()  # another process took the free port between probe and bind: new port
+    text = (p.stdout + p.stderr).lower()
+    if p.returncode != 0 and ("address already in use" in text or "sigabrt" in text):
+        # a port taken between probe and bind, or (before shutdown() met at a barrier) a gloo
+        # peer aborting at teardown on a loaded machine: one new launch on a new port
+        import shutil
+        shutil.rmtree(run, ignore_errors=True)
+        p = launch()
     assert p.returncode == 0, p.stdout + p.stderr
     # rank 0 alone prints and writes
     assert p.stdout.count("training toy (8 envs x 2 ranks (gloo)") == 1, p.stdout

@@ -197,9 +197,14 @@ def init_from_env(device: str | None = None, timeout_s: float = 1800.0) -> Distr
 
 
 def shutdown(ctx: Distributed | None) -> None:
-    """Leave the process group (no-op for a single process)."""
+    """Leave the process group (no-op for a single process). All ranks meet at a barrier first:
+    a rank that tears its gloo connections down while a peer is still in its last collective
+    makes that peer abort (SIGABRT), seen on a loaded 2-core machine."""
     if ctx is not None and dist.is_initialized():
-        dist.destroy_process_group()
+        try:
+            dist.barrier()
+        finally:
+            dist.destroy_process_group()
 
 
 def is_main(ctx: Distributed | None) -> bool:
