@@ -340,13 +340,7 @@ class Sim:
         full dynamic state (Newton joint state, MuJoCo's warm start, actuator draws, action
         history, task buffers, episode sums, RNG counter) as host arrays."""
         wp.synchronize_device(self.wp_device)
-        arrays = {f"task.{k}": v for k, v in _dataclass_arrays(self.task.arrays).items()}
-        arrays.update({f"sim.{k}": v for k, v in _dataclass_arrays(self.arrays).items()})
-        arrays.update({k: getattr(self, k) for k in _DYNAMIC})
-        arrays["joint_q"], arrays["joint_qd"] = self._s0.joint_q, self._s0.joint_qd
-        d = getattr(self.solver, "mjw_data", None)
-        if d is not None and hasattr(d, "qacc_warmstart"):
-            arrays["qacc_warmstart"] = d.qacc_warmstart
+        arrays = self._resumable_arrays()
         return {"task": self.task.state_dict(), "steps": self._steps, "num_envs": self.num_envs,
                 "arrays": {k: v.numpy().copy() for k, v in arrays.items()}}
 
@@ -360,13 +354,7 @@ class Sim:
         if int(state.get("num_envs", -1)) != self.num_envs:
             raise ValueError(f"state_dict holds {state.get('num_envs')} envs, this Sim has "
                              f"{self.num_envs} (num_envs must match to restore the physics)")
-        arrays = {f"task.{k}": v for k, v in _dataclass_arrays(self.task.arrays).items()}
-        arrays.update({f"sim.{k}": v for k, v in _dataclass_arrays(self.arrays).items()})
-        arrays.update({k: getattr(self, k) for k in _DYNAMIC})
-        arrays["joint_q"], arrays["joint_qd"] = self._s0.joint_q, self._s0.joint_qd
-        d = getattr(self.solver, "mjw_data", None)
-        if d is not None and "qacc_warmstart" in saved:
-            arrays["qacc_warmstart"] = d.qacc_warmstart
+        arrays = self._resumable_arrays()
         with wp.ScopedDevice(self.wp_device):
             for k, a in arrays.items():
                 if k in saved:
@@ -375,6 +363,17 @@ class Sim:
             self._s1.assign(self._s0)
 
     # ------------------------------------------------------------------------------- internals
+    def _resumable_arrays(self) -> dict[str, wp.array]:
+        """The Warp arrays of the dynamic state, by checkpoint key (see state_dict)."""
+        arrays = {f"task.{k}": v for k, v in _dataclass_arrays(self.task.arrays).items()}
+        arrays.update({f"sim.{k}": v for k, v in _dataclass_arrays(self.arrays).items()})
+        arrays.update({k: getattr(self, k) for k in _DYNAMIC})
+        arrays["joint_q"], arrays["joint_qd"] = self._s0.joint_q, self._s0.joint_qd
+        d = getattr(self.solver, "mjw_data", None)
+        if d is not None and hasattr(d, "qacc_warmstart"):
+            arrays["qacc_warmstart"] = d.qacc_warmstart
+        return arrays
+
     def _check_actions(self, actions) -> None:
         if not isinstance(actions, torch.Tensor):
             raise ValueError(f"actions must be a torch.Tensor of shape ({self.num_envs}, 12), got "

@@ -16,7 +16,6 @@ from outside with :meth:`TaskLayer.set_task` (host side, validated) for evaluati
 
 from __future__ import annotations
 
-import importlib
 from typing import Any
 
 import numpy as np
@@ -25,7 +24,7 @@ import warp as wp
 
 from .config import COST_NAMES, REWARD_NAMES, SimConfig
 from .curriculum import Curriculum
-from .kernels import corridor, task_sampling
+from .kernels import corridor, costs, observations, rewards, task_sampling, terminations
 from .state import SimArrays
 from .task_state import TaskArrays, allocate_task_arrays
 
@@ -110,11 +109,9 @@ class TaskLayer:
             self.num_envs, cfg.max_corridors, cfg.obs.history_length, len(REWARD_NAMES),
             len(COST_NAMES), self.device)
         self.curriculum = Curriculum(cfg.corridor, self.arrays.zeta, self.arrays.margin_range)
-        self._reward_scale = wp.array(np.asarray(cfg.reward.scales(), np.float32),
-                                      dtype=wp.float32, device=self.device)
+        self._reward_scale = rewards.prepare(cfg, self.device)  # the reward kernel's own table
         # the rng counter of the last SimArrays seen (sample_spawn gets no sim argument)
         self._rng_counter = wp.zeros(1, dtype=wp.int32, device=self.device)
-        self._stages: dict[str, Any] = {}
 
     # ------------------------------------------------------------------------ the step
     def compute(self, sim: SimArrays) -> None:
@@ -123,9 +120,9 @@ class TaskLayer:
         self._rng_counter = sim.rng_counter
         self.compute_geometry(sim)
         corridor.launch_goal_flags(self.cfg.corridor, sim, self.arrays)
-        self._stage("rewards").launch_rewards(self.cfg, sim, self.arrays)
-        self._stage("costs").launch_costs(self.cfg, sim, self.arrays)
-        self._stage("terminations").launch_terminations(self.cfg, sim, self.arrays)
+        rewards.launch_rewards(self.cfg, sim, self.arrays)
+        costs.launch_costs(self.cfg, sim, self.arrays)
+        terminations.launch_terminations(self.cfg, sim, self.arrays)
         self.accumulate_episode_sums()
 
     def compute_geometry(self, sim: SimArrays) -> None:
@@ -157,7 +154,7 @@ class TaskLayer:
         corridor.launch_reset_corridor(self.cfg.corridor, self.seed, sim, self.arrays, env_mask)
         wp.launch(clear_episode_sums, dim=self.arrays.episode_sums.shape, inputs=[env_mask],
                   outputs=[self.arrays.episode_sums], device=self.device)
-        self._stage("observations").launch_clear_history(self.arrays, env_mask)
+        observations.launch_clear_history(self.arrays, env_mask)
 
     def resample(self, sim: SimArrays) -> None:
         """Command resampling where goal_reached and not done (new sub-goal and corridor for
@@ -169,15 +166,7 @@ class TaskLayer:
         """Geometry of the (possibly new) corridor, then actor frame, history shift and critic obs.
         goal_reached / final_reached are left as compute() wrote them (the step's events)."""
         self.compute_geometry(sim)
-        self._stage("observations").launch_observe(self.cfg, sim, self.arrays, self.seed)
-
-    def _stage(self, name: str):
-        """The stage module ``corridorpush.kernels.<name>`` (imported on first use)."""
-        mod = self._stages.get(name)
-        if mod is None:
-            mod = importlib.import_module(f"corridorpush.kernels.{name}")
-            self._stages[name] = mod
-        return mod
+        observations.launch_observe(self.cfg, sim, self.arrays, self.seed)
 
     # ------------------------------------------------------------------------ external tasks
     def set_task(self, env_ids, corridor_vertices, goal, local_goals=None, robot_pose=None,
