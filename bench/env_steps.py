@@ -3,8 +3,9 @@
     python bench/env_steps.py --device cuda:0 --envs 1024 4096 8192 --steps 200 --out bench_out
 
 For every env count it first checks that the physics is sane (robots standing on the terrain, no
-NaN, foot contacts present) and fails otherwise; then it times, in the same process and on the same
-scene:
+NaN, foot contacts present); a variant that is not sane gets no speed (its row says why, the
+other variants still run, the exit status is 1). Then it times, in the same process and on the
+same scene:
 
 * ``full``: ``Sim.step`` with random actions in [-1, 1] (actuation, 4 physics steps, contact
   sensors, gather, corridor geometry, rewards, costs, terminations, resets, resampling,
@@ -43,8 +44,7 @@ def sanity(sim, steps: int = 50) -> dict:
     standing = (h > 0.2).float().mean().item()
     out = {"mean_base_height": float(h.mean()), "standing_share": standing,
            "foot_contact_share": feet, "finite": finite}
-    if not finite or standing < 0.9 or feet < 0.5:
-        raise SystemExit(f"physics not sane, refusing to report a speed: {out}")
+    out["sane"] = finite and standing >= 0.9 and feet >= 0.5
     return out
 
 
@@ -159,7 +159,7 @@ def main(argv=None) -> int:
         if not name or not kv:
             raise SystemExit(f"--variant {spec!r}: expected NAME:KEY=VALUE[,KEY=VALUE]")
         variants.append((name, kv.split(",")))
-    rows = []
+    rows, failed = [], False
     for (vname, overrides), n in ((v, n) for v in variants for n in args.envs):
         cfg = cp.SimConfig()
         cfg.terrain.kind = args.terrain
@@ -170,6 +170,14 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         check = sanity(sim)
         warm_s = time.perf_counter() - t0
+        if not check["sane"]:
+            # no speed is reported for a variant whose physics is not sane; the others still run
+            print(f"{vname:10s} envs {n:6d}  physics not sane, no speed reported: {check}",
+                  flush=True)
+            rows.append({"variant": vname, "overrides": overrides, "envs": n, **check})
+            failed = True
+            del sim
+            continue
         # random actions: the realistic rate (robots stumble, fall and are reset)
         full = [time_full(sim, args.steps, True) for _ in range(args.repeats)]
         # zero actions from the same standing start for both: the overhead of the task layer
@@ -199,6 +207,11 @@ def main(argv=None) -> int:
              "bare physics, zero actions | task-layer overhead |", "|---|---:|---:|---:|---:|---:|"]
     rng = lambda v: f"{statistics.median(v):,.0f} ({min(v):,.0f}-{max(v):,.0f})"  # noqa: E731
     for r in rows:
+        if not r["sane"]:
+            lines.append(f"| {r['variant']} | {r['envs']} | not sane: "
+                         f"standing {r['standing_share']:.2f}, feet {r['foot_contact_share']:.2f}, "
+                         f"finite {r['finite']} | | | |")
+            continue
         lines.append(f"| {r['variant']} | {r['envs']} | {rng(r['full_all'])} | {rng(r['full_zero_all'])} | "
                      f"{rng(r['physics_all'])} | {100 * r['overhead']:.1f} % |")
     print("\n".join(lines))
@@ -208,7 +221,7 @@ def main(argv=None) -> int:
             json.dump({"device": name, "terrain": args.terrain, "rows": rows}, f, indent=1)
         with open(os.path.join(args.out, "env_steps.md"), "w") as f:
             f.write("\n".join(lines) + "\n")
-    return 0
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":

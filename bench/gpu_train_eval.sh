@@ -1,46 +1,109 @@
 #!/usr/bin/env bash
-# One GPU command: train Full for $TRAIN_S seconds, evaluate it (Table XI), play the missions,
-# and leave small results under $OUT. Usage (on the GPU machine, after the wheels are staged):
-#   TRAIN_S=400 TERRAIN=flat bash bench/gpu_train_eval.sh
+# One command on the GPU machine (after the wheels are staged): any of benchmark, training (which
+# resumes the run already on the machine), Table XI evaluation and missions, packed into at most
+# 8 files under $OUT. Every step is switched by an environment variable:
+#
+#   GPUTEST=1         tests/test_gpu.py (CPU/CUDA agreement, stream ordering)
+#   BENCH=1           bench/env_steps.py --split at 1024, 4096, 8192 envs (defaults)
+#   VARIANTS="a:k=v,k=v b:k=v"  the same bench at 4096 envs for each variant; with PICK=1 the
+#                     fastest sane variant (full step, random actions) becomes the training
+#                     config of a new run (written to /tmp/train_sets)
+#   PRESET=full       train this preset (full, noc, noa) into /tmp/runs/$PRESET; an existing run
+#                     there is resumed, else RESUME_FROM=<learner checkpoint> seeds the learner
+#   CMD_S=560         the whole command's wall budget [s]: training stops in time for what follows
+#   SETS="k=v ..."    extra --set overrides of a new run
+#   EVAL="full noc"   Table XI for these runs (216 trials per cell), PLAY=1 the missions (Full)
+#   ENVS=4096 TERRAIN=mixed DEV=cuda:0 (BENVS, VENVS: the benchmarks' env counts; DEV=cpu and
+#   a few envs make a dry run on a CPU)
+#
+#   PRESET=full CMD_S=560 BENCH=1 bash bench/gpu_train_eval.sh
 set -u
+t_start=$(date +%s)
+elapsed() { echo $(( $(date +%s) - t_start )); }
 . /tmp/devenv.sh
 export WARP_CACHE_PATH=${WARP_CACHE_PATH:-/tmp/warpcache} PYTHONPATH=$PWD:${PYTHONPATH:-}
-OUT=${OUT:-/tmp/out}; RUN=/tmp/runs/full; mkdir -p "$OUT" "$RUN"
-TRAIN_S=${TRAIN_S:-400}; TERRAIN=${TERRAIN:-mixed}; ENVS=${ENVS:-4096}
-nvidia-smi --query-gpu=name --format=csv,noheader | tee "$OUT/device.txt"
+if [ -f .warpcache_carry/warpcache.tar.xz ] && [ ! -d "$WARP_CACHE_PATH" ]; then
+  mkdir -p "$WARP_CACHE_PATH" && tar -C "$WARP_CACHE_PATH" -xJf .warpcache_carry/warpcache.tar.xz
+fi
+OUT=${OUT:-/tmp/out}; mkdir -p "$OUT" /tmp/runs /tmp/logs /tmp/bench
+SUM="$OUT/summary.txt"
+DEV=${DEV:-cuda:0}; CMD_S=${CMD_S:-560}; ENVS=${ENVS:-4096}; BENVS=${BENVS:-1024 4096 8192}; VENVS=${VENVS:-4096}; TERRAIN=${TERRAIN:-mixed}; PRESET=${PRESET:-}
+EVAL=${EVAL:-}; post=20
+[ -n "$EVAL" ] && post=$(( post + 60 + 40 * $(echo $EVAL | wc -w) ))
+[ -n "${PLAY:-}" ] && post=$(( post + 90 ))
+{ nvidia-smi --query-gpu=name,memory.total --format=csv,noheader; git log -1 --format='commit %h %s'; } | tee "$SUM"
+
 if [ -n "${GPUTEST:-}" ]; then
-  timeout 90 python3 -m pytest -q -x -p no:cacheprovider tests/test_gpu.py > "$OUT/gputest.log" 2>&1
-  echo "gpu tests exit $?"; tail -n 3 "$OUT/gputest.log"
+  timeout 120 python3 -m pytest -q -x -p no:cacheprovider tests/test_gpu.py > /tmp/logs/gputest.log 2>&1
+  echo "gpu tests exit $? ($(elapsed) s): $(grep -a -E 'passed|failed|error' /tmp/logs/gputest.log | tail -n 1)" | tee -a "$SUM"
 fi
 if [ -n "${BENCH:-}" ]; then
-  python3 bench/env_steps.py --device cuda:0 --envs 4096 --steps 60 --repeats 2 \
-      --terrain "$TERRAIN" --out "$OUT" 2>&1 | grep -a "envs \|^|\|Device\|refusing\|Error"
+  python3 bench/env_steps.py --device $DEV --envs $BENVS --steps 40 --repeats 2 --split \
+      --terrain "$TERRAIN" --out /tmp/bench/default > /tmp/logs/bench_default.log 2>&1
+  echo "bench exit $? ($(elapsed) s)" | tee -a "$SUM"; grep -a "envs \|^|\|ms per\|Device" /tmp/logs/bench_default.log | tee -a "$SUM"
 fi
-t0=$(date +%s)
-python3 -m corridorpush train --num-envs "$ENVS" --device cuda:0 --max-iterations 5000 \
-    --run-dir "$RUN" --time-limit-s "$TRAIN_S" --set sim.terrain.kind=\"$TERRAIN\" \
-    ${RESUME:+--resume "$RUN"} > /tmp/train.log 2>&1
-echo "train exit $? after $(( $(date +%s) - t0 )) s" | tee -a "$OUT/device.txt"
-grep -a "^\[it\|error\|Error\|Traceback" /tmp/train.log | tail -n 12
-# a policy-only copy of the checkpoint (the full one carries the Sim state: too big to bring back)
-python3 - "$RUN/model_latest.pt" "$OUT/full_policy.pt" <<'PY'
-import sys, torch
-ck = torch.load(sys.argv[1], map_location="cpu", weights_only=False)
-# keep every key (read_checkpoint checks them) but drop the bulky resume-only state
-ck["env"], ck["obs"], ck["algorithm"] = {}, None, {}
-ck["policy_only"] = True
-torch.save(ck, sys.argv[2])
-print("policy checkpoint keys", sorted(ck))
+if [ -n "${VARIANTS:-}" ]; then
+  vargs=(); for v in $VARIANTS; do vargs+=(--variant "$v"); done
+  python3 bench/env_steps.py --device $DEV --envs $VENVS --steps 40 --repeats 2 --split \
+      --terrain "$TERRAIN" --out /tmp/bench/variants "${vargs[@]}" > /tmp/logs/bench_variants.log 2>&1
+  echo "variant bench exit $? ($(elapsed) s)" | tee -a "$SUM"; grep -a "envs \|^|" /tmp/logs/bench_variants.log | tee -a "$SUM"
+  if [ -n "${PICK:-}" ]; then
+    python3 - /tmp/bench/variants/env_steps.json > /tmp/train_sets <<'PY'
+import json, sys
+rows = [r for r in json.load(open(sys.argv[1]))["rows"] if r.get("sane")]
+best = max(rows, key=lambda r: r["full"])
+print(" ".join("sim." + kv for kv in best["overrides"]))
+print(f"picked {best['variant']} ({best['full']:,.0f} env-steps/s)", file=sys.stderr)
 PY
-cp "$RUN/progress.csv" "$RUN/config.json" "$OUT/" 2>/dev/null
-grep -a "^\[it" /tmp/train.log > "$OUT/train_progress.log"
-t1=$(date +%s)
-timeout ${EVAL_TIMEOUT:-150} python3 -m corridorpush evaluate --checkpoint full="$RUN/model_latest.pt" --trials 216 \
-    --device cuda:0 --out /tmp/eval --compare-paper --plot --plot-per-cell 1 > /tmp/eval.log 2>&1
-echo "evaluate exit $? after $(( $(date +%s) - t1 )) s" | tee -a "$OUT/device.txt"
-tail -n 14 /tmp/eval.log
-timeout ${PLAY_TIMEOUT:-90} python3 -m corridorpush play --mission all --checkpoint "$RUN/model_latest.pt" --device cuda:0 \
-    --out /tmp/play --usd --repeats 8 > /tmp/play.log 2>&1
-echo "play exit $?" | tee -a "$OUT/device.txt"; tail -n 8 /tmp/play.log
-tar -C /tmp -czf "$OUT/results.tgz" eval play eval.log play.log train.log 2>/dev/null
-ls -la "$OUT"
+    echo "training overrides picked: '$(cat /tmp/train_sets)'" | tee -a "$SUM"
+  fi
+fi
+tar -C /tmp -czf "$OUT/bench.tgz" bench logs 2>/dev/null
+
+if [ -n "$PRESET" ]; then
+  RUN=/tmp/runs/$PRESET
+  args=(--preset "$PRESET" --num-envs "$ENVS" --device $DEV --max-iterations 100000 --run-dir "$RUN")
+  if [ -f "$RUN/model_latest.pt" ]; then args+=(--resume "$RUN")
+  else
+    [ -n "${RESUME_FROM:-}" ] && args+=(--resume "$RESUME_FROM")
+    for kv in ${SETS:-} $(cat /tmp/train_sets 2>/dev/null) sim.terrain.kind=\"$TERRAIN\"; do args+=(--set "$kv"); done
+  fi
+  budget=$(( CMD_S - $(elapsed) - post ))
+  echo "train $PRESET for $budget s: ${args[*]}" | tee -a "$SUM"
+  python3 -m corridorpush train "${args[@]}" --time-limit-s "$budget" >> /tmp/logs/train_$PRESET.log 2>&1
+  echo "train exit $? at $(elapsed) s" | tee -a "$SUM"
+  grep -a "^\[it\|rror\|Traceback" /tmp/logs/train_$PRESET.log | tail -n 4 | tee -a "$SUM"
+  # policy-only copy (small, ships) and a learner checkpoint without the Sim state (resumes the
+  # learner on a fresh machine), split under the 16 MiB a returned file may have
+  python3 - "$RUN/model_latest.pt" "$OUT/${PRESET}_policy.pt" /tmp/${PRESET}_learner.pt <<'PY'
+import sys, torch
+from corridorpush.learn.distributed import shared_env_state
+ck = torch.load(sys.argv[1], map_location="cpu", weights_only=False)
+ck["obs"], ck["rng"] = None, {}
+learner = dict(ck, env=shared_env_state(ck["env"]), counters=dict(ck["counters"], num_envs=0))
+torch.save(learner, sys.argv[3])
+ck["env"], ck["algorithm"], ck["policy_only"] = {}, {}, True
+torch.save(ck, sys.argv[2])
+PY
+  split -b 15m -d /tmp/${PRESET}_learner.pt "$OUT/${PRESET}_learner.pt.part"
+fi
+
+ck=()
+for name in $EVAL; do
+  [ -f /tmp/runs/$name/model_latest.pt ] && ck+=("$name=/tmp/runs/$name/model_latest.pt")
+done
+if [ -n "$EVAL" ]; then
+  t1=$(date +%s)
+  timeout $(( 40 + 40 * ${#ck[@]} )) python3 -m corridorpush evaluate --checkpoint "${ck[@]}" --trials 216 \
+      --device $DEV --out /tmp/eval --compare-paper --plot --plot-per-cell 1 > /tmp/logs/eval.log 2>&1
+  echo "evaluate exit $? after $(( $(date +%s) - t1 )) s" | tee -a "$SUM"; tail -n 30 /tmp/logs/eval.log >> "$SUM"
+fi
+if [ -n "${PLAY:-}" ]; then
+  timeout 90 python3 -m corridorpush play --mission all --checkpoint /tmp/runs/full/model_latest.pt \
+      --device $DEV --out /tmp/play --usd --repeats 8 > /tmp/logs/play.log 2>&1
+  echo "play exit $?" | tee -a "$SUM"; tail -n 8 /tmp/logs/play.log >> "$SUM"
+fi
+for r in /tmp/runs/*/; do cp "$r/progress.csv" /tmp/logs/progress_$(basename "$r").csv 2>/dev/null
+  cp "$r/config.json" /tmp/logs/config_$(basename "$r").json 2>/dev/null; done
+tar -C /tmp -czf "$OUT/results.tgz" logs $( [ -d /tmp/eval ] && echo eval ) $( [ -d /tmp/play ] && echo play ) 2>/dev/null
+echo "done at $(elapsed) s" | tee -a "$SUM"; ls -la "$OUT"

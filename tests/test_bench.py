@@ -1,0 +1,41 @@
+"""bench/env_steps.py on CPU Warp, tiny: the sanity check runs, every column and the stage split
+are filled, and a variant is timed in the same run."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _bench():
+    spec = importlib.util.spec_from_file_location("env_steps", ROOT / "bench" / "env_steps.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_env_steps_cpu(tmp_path):
+    rc = _bench().main(["--device", "cpu", "--envs", "2", "--steps", "2", "--repeats", "1",
+                        "--terrain", "flat", "--split", "--out", str(tmp_path),
+                        "--variant", "fewiter:solver_iterations=2,solver_ls_iterations=4"])
+    assert rc == 0
+    data = json.loads((tmp_path / "env_steps.json").read_text())
+    assert data["device"] == "cpu" and data["terrain"] == "flat"
+    assert [r["variant"] for r in data["rows"]] == ["default", "fewiter"]
+    for r in data["rows"]:
+        assert r["sane"] and r["finite"] and r["standing_share"] >= 0.9
+        for key in ("full", "full_zero", "physics"):
+            assert r[key] > 0.0
+        assert set(r["split_ms"]) == {"collide", "solver", "sensors", "gather", "task"}
+        assert all(v > 0.0 for v in r["split_ms"].values())
+    assert data["rows"][1]["overrides"] == ["solver_iterations=2", "solver_ls_iterations=4"]
+    md = (tmp_path / "env_steps.md").read_text()
+    assert "| fewiter | 2 |" in md
+
+
+def test_env_steps_bad_variant():
+    with pytest.raises(SystemExit, match="NAME:KEY=VALUE"):
+        _bench().main(["--device", "cpu", "--envs", "2", "--variant", "nokv"])
