@@ -7,7 +7,8 @@
 #   BENCH=1           bench/env_steps.py --split at 1024, 4096, 8192 envs (defaults)
 #   VARIANTS="a:k=v,k=v b:k=v"  the same bench at 4096 envs for each variant; with PICK=1 the
 #                     fastest sane variant (full step, random actions) becomes the training
-#                     config of a new run (written to /tmp/train_sets)
+#                     config of a new run (written to /tmp/train_sets); PICK_FROM="default a"
+#                     limits the choice (e.g. leave out a flat-ground reference variant)
 #   PRESET=full       train this preset (full, noc, noa) into /tmp/runs/$PRESET; an existing run
 #                     there is resumed, else RESUME_FROM=<learner checkpoint> seeds the learner
 #   CMD_S=560         the whole command's wall budget [s]: training stops in time for what follows
@@ -48,9 +49,11 @@ if [ -n "${VARIANTS:-}" ]; then
       --terrain "$TERRAIN" --out /tmp/bench/variants "${vargs[@]}" > /tmp/logs/bench_variants.log 2>&1
   echo "variant bench exit $? ($(elapsed) s)" | tee -a "$SUM"; grep -a "envs \|^|" /tmp/logs/bench_variants.log | tee -a "$SUM"
   if [ -n "${PICK:-}" ]; then
-    python3 - /tmp/bench/variants/env_steps.json > /tmp/train_sets <<'PY'
+    python3 - /tmp/bench/variants/env_steps.json "${PICK_FROM:-}" > /tmp/train_sets <<'PY'
 import json, sys
-rows = [r for r in json.load(open(sys.argv[1]))["rows"] if r.get("sane")]
+allowed = sys.argv[2].split()
+rows = [r for r in json.load(open(sys.argv[1]))["rows"]
+        if r.get("sane") and (not allowed or r["variant"] in allowed)]
 best = max(rows, key=lambda r: r["full"])
 print(" ".join("sim." + kv for kv in best["overrides"]))
 print(f"picked {best['variant']} ({best['full']:,.0f} env-steps/s)", file=sys.stderr)
