@@ -42,8 +42,9 @@ def sanity(sim, steps: int = 50) -> dict:
     finite = bool(torch.isfinite(s.base_pos).all() and torch.isfinite(s.box_pos).all())
     feet = (s.leg_contact[:, 2::3] > 0.5).float().mean().item()
     standing = (h > 0.2).float().mean().item()
+    contacts = int(sim.contacts.rigid_contact_count.numpy()[0]) / sim.num_envs
     out = {"mean_base_height": float(h.mean()), "standing_share": standing,
-           "foot_contact_share": feet, "finite": finite}
+           "foot_contact_share": feet, "finite": finite, "contacts_per_env": contacts}
     out["sane"] = finite and standing >= 0.9 and feet >= 0.5
     return out
 
@@ -197,7 +198,8 @@ def main(argv=None) -> int:
         print(f"{vname:10s} envs {n:6d}  full(random) {row['full']:12,.0f}  full(zero) {row['full_zero']:12,.0f}"
               f"  physics(zero) {row['physics']:12,.0f}  overhead {100 * row['overhead']:5.1f} %  "
               f"(build {build_s:.0f} s, first steps {warm_s:.0f} s, height "
-              f"{check['mean_base_height']:.3f} m)", flush=True)
+              f"{check['mean_base_height']:.3f} m, {check['contacts_per_env']:.1f} contacts/env)",
+              flush=True)
         del sim
     dev = wp.get_device(args.device)
     name = dev.name if dev.is_cuda else "cpu"
