@@ -14,6 +14,7 @@
 #   CMD_S=560         the whole command's wall budget [s]: training stops in time for what follows
 #   SETS="k=v ..."    extra --set overrides of a new run
 #   EVAL="full noc"   Table XI for these runs (216 trials per cell), PLAY=1 the missions (Full)
+#   PACK_CACHE=1      bring Warp's kernel cache back in parts (carry them as .warpcache_a/b next time)
 #   ENVS=4096 TERRAIN=mixed DEV=cuda:0 (BENVS, VENVS: the benchmarks' env counts; DEV=cpu and
 #   a few envs make a dry run on a CPU)
 #
@@ -23,8 +24,10 @@ t_start=$(date +%s)
 elapsed() { echo $(( $(date +%s) - t_start )); }
 . /tmp/devenv.sh
 export WARP_CACHE_PATH=${WARP_CACHE_PATH:-/tmp/warpcache} PYTHONPATH=$PWD:${PYTHONPATH:-}
-if [ -f .warpcache_carry/warpcache.tar.xz ] && [ ! -d "$WARP_CACHE_PATH" ]; then
-  mkdir -p "$WARP_CACHE_PATH" && tar -C "$WARP_CACHE_PATH" -xJf .warpcache_carry/warpcache.tar.xz
+# a Warp kernel cache brought back from an earlier machine, in parts carried with the wheel parts
+# (.warpcache_a/warpcache.tar.xz.part00, .warpcache_b/...part01): saves minutes of compilation
+if ls .warpcache_*/warpcache.tar.xz.part* >/dev/null 2>&1 && [ ! -d "$WARP_CACHE_PATH" ]; then
+  mkdir -p "$WARP_CACHE_PATH" && cat .warpcache_*/warpcache.tar.xz.part* | tar -C "$WARP_CACHE_PATH" -xJ
 fi
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT" /tmp/runs /tmp/logs /tmp/bench
 SUM="$OUT/summary.txt"
@@ -103,10 +106,13 @@ if [ -n "$EVAL" ]; then
 fi
 if [ -n "${PLAY:-}" ]; then
   timeout 90 python3 -m corridorpush play --mission all --checkpoint /tmp/runs/full/model_latest.pt \
-      --device $DEV --out /tmp/play --usd --repeats 8 > /tmp/logs/play.log 2>&1
+      --device $DEV --out /tmp/play --repeats 8 > /tmp/logs/play.log 2>&1
   echo "play exit $?" | tee -a "$SUM"; tail -n 8 /tmp/logs/play.log >> "$SUM"
 fi
 for r in /tmp/runs/*/; do cp "$r/progress.csv" /tmp/logs/progress_$(basename "$r").csv 2>/dev/null
   cp "$r/config.json" /tmp/logs/config_$(basename "$r").json 2>/dev/null; done
 tar -C /tmp -czf "$OUT/results.tgz" logs $( [ -d /tmp/eval ] && echo eval ) $( [ -d /tmp/play ] && echo play ) 2>/dev/null
+if [ -n "${PACK_CACHE:-}" ]; then   # the kernel cache for the next machine, under 16 MiB a file
+  tar -C "$WARP_CACHE_PATH" -cf - . | xz -T0 -4 | split -b 15m -d - "$OUT/warpcache.tar.xz.part"
+fi
 echo "done at $(elapsed) s" | tee -a "$SUM"; ls -la "$OUT"

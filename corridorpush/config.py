@@ -268,8 +268,10 @@ class TerrainConfig:
     """Slope (rise over run) at difficulty 1 (0.25 = 14 degrees)."""
     patch_size: float = 12.0
     """Edge length of each env's terrain patch [m] (must hold the whole task)."""
-    resolution: float = 0.2
-    """Heightfield cell size [m]."""
+    resolution: float = 0.4
+    """Heightfield cell size [m]. 0.4 m: Newton's heightfield collision at 0.2 m cost 5.6x as
+    much (11.8 vs 2.1 ms a policy step, 4096 envs, H100; docs/simulation.md), for bumps of at
+    most ``max_roughness`` either way."""
 
     def validate(self):
         if self.kind not in ("flat", "rough", "slope", "mixed"):
@@ -309,6 +311,11 @@ class SimConfig:
     max_base_speed: float = 50.0
     """Physics is taken as diverged (env reset, counted) above this base speed [m/s]."""
     solver_iterations: int = 10
+    """Upper bound on MuJoCo's Newton-solver iterations per physics step (it stops earlier at its
+    tolerance). Capping it at 2 (line search 4) cut the solver from 4.5 to 3.3 ms a policy step
+    (4096 envs, H100) but leaves the solve unconverged: MuJoCo C and the Sim then part by 9.5 cm
+    of base position within 1 s of the same actions, against 2e-7 m at 4 or more (CPU,
+    docs/simulation.md). So 10 stays the default."""
     solver_ls_iterations: int = 10
     quiet_solver: bool = True
     """Turn off MuJoCo Warp's per-world "iterations limit reached" prints (a compile-time switch

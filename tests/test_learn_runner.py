@@ -254,3 +254,16 @@ def test_cli_resume_from_older_checkpoint_truncates_progress(tmp_path, capsys):
     for col in ("mean_step_reward", "corridor_violation", "speed_violation", "env_steps"):
         assert rows[2][col] == row3[col], col
     assert torch.load(run / "model_latest.pt", weights_only=False)["iteration"] == 4
+
+
+def test_rollout_stats_fall_share_and_curriculum_level():
+    from corridorpush.learn.logger import RolloutStats
+    st = RolloutStats(4, ("c",), torch.zeros(1), torch.device("cpu"))
+    done = torch.tensor([True, True, False, False])
+    fall = torch.tensor([True, False, True, False])   # env 2's flag without an end: not counted
+    info = {"fall": fall, "curriculum_level": torch.tensor([2], dtype=torch.int32)}
+    st.record(torch.zeros(4), torch.zeros(4, 1), done, info, torch.zeros(4))
+    r = st.read()
+    assert r["episode"]["fall"] == 0.5 and r["curriculum_level"] == 2.0
+    st.reset()
+    assert st.read()["curriculum_level"] is None

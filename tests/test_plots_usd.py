@@ -165,3 +165,14 @@ def test_plots_written(tmp_path):
         assert im.format == "GIF" and im.n_frames == 8
     with pytest.raises(ValueError, match="scenes"):
         plots.plot_grid([], tmp_path / "e.png")
+
+
+def test_play_usd_without_usd_core_fails_before_running(tmp_path, monkeypatch, capsys):
+    import sys
+
+    from corridorpush.cli import main
+    monkeypatch.setitem(sys.modules, "pxr", None)   # import pxr -> ImportError
+    rc = main(["play", "--mission", "straight_gap", "--out", str(tmp_path / "p"), "--usd"])
+    assert rc == 2
+    assert "usd-core" in capsys.readouterr().err
+    assert not (tmp_path / "p" / "straight_gap_pretrained_result.json").exists()

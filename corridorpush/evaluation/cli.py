@@ -150,6 +150,8 @@ def run_play(args) -> dict:
     """Run each mission; write <name>_result.json, <name>.png, missions.md (+ USD / GIF)."""
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if args.usd:
+        usd.require_usd()
     names = list(missions.packaged_missions()) if args.mission == ["all"] else args.mission
     ms = [missions.load_mission(x) for x in names]
 

@@ -82,6 +82,15 @@ def _episode_rows(traj, j: int) -> int:
     return (int(done[0]) if done.size else traj.steps) + 1
 
 
+def require_usd() -> None:
+    """Raise a clear error (before any run) when usd-core, which provides ``pxr``, is missing."""
+    try:
+        import pxr  # noqa: F401
+    except ImportError as e:
+        raise ValueError("--usd needs usd-core (the pxr module): pip install "
+                         "'corridorpush[usd]' or pip install usd-core") from e
+
+
 def write_usd(path: str | Path, traj, j: int = 0, corridors=None, local_goals=None, goal=None,
               obstacles=(), box_size=0.4) -> Path:
     """Write detail env ``j`` of ``traj`` (a metrics.Trajectories with ``detail``) as a USD

@@ -14,6 +14,9 @@ Metric names (TensorBoard tags; the CSV uses the short names in brackets):
   number of envs that ended at each step (NaN, not written to TensorBoard, if none ended);
   ``Terms/<name>``: mean over envs and steps of
   ``info["terms"][name]``
+* ``Episode/fall`` [Episode/fall]: share of the episodes that ended this iteration with a fall
+  (from ``info["fall"]``), ``Curriculum/level`` [curriculum_level]: the env's
+  ``info["curriculum_level"]`` at the iteration's last step
 * ``Costs/<name>_violation`` [<name>_violation]: share of steps with cost > threshold d_k;
   ``Costs/<name>_mean``: mean step cost
 * ``Loss/*``, ``Policy/mean_noise_std``, ``NP3O/kappa``, ``CaT/*``, ``Perf/*``
@@ -54,6 +57,8 @@ class RolloutStats:
         self._cost_sum, self._viol_count = z(k), z(k)
         self._episode: dict[str, torch.Tensor] = {}   # name -> (2,) [weighted sum, weight]
         self._terms: dict[str, torch.Tensor] = {}     # name -> () sum of per-step means
+        self._level = z(1)
+        self._has_level = False
         self.steps = 0
         self.samples = 0
 
@@ -75,6 +80,15 @@ class RolloutStats:
             w = torch.where(n_done > 0, v * n_done, torch.zeros_like(v))
             acc = self._episode.setdefault(name, torch.zeros(2, device=self.device))
             acc += torch.stack([w, n_done])
+        fall = info.get("fall")
+        if fall is not None:   # share of the finished episodes that ended in a fall
+            acc = self._episode.setdefault("fall", torch.zeros(2, device=self.device))
+            acc += torch.stack([(fall.to(torch.float32) * done_f).sum(), n_done])
+        level = info.get("curriculum_level")
+        if level is not None:   # the level at the iteration's last step
+            self._level.copy_(torch.as_tensor(level, dtype=torch.float32,
+                                              device=self.device).reshape(-1)[:1])
+            self._has_level = True
         for name, v in (info.get("terms") or {}).items():
             v = torch.as_tensor(v, dtype=torch.float32, device=self.device)
             self._terms[name] = self._terms.get(name, 0.0) + v.mean()
@@ -91,13 +105,15 @@ class RolloutStats:
         parts += [self._episode[n] for n in ep_names]
         # per-step env means, weighted by this rank's env count: sum_r N_r mean_r / sum_r N_r
         parts += [(self._terms[n] * n_envs).reshape(1) for n in term_names]
-        parts.append(torch.tensor([float(self.samples), float(n_envs)], device=self.device))
+        parts.append(self._level)   # summed over ranks, divided by the rank count below
+        parts.append(torch.tensor([float(self.samples), float(n_envs), 1.0], device=self.device))
         flat = torch.cat(parts)
         if dist is not None:
             dist.all_reduce_sum(flat)
         vals = flat.tolist()
-        samples, total_envs = vals[-2], vals[-1]
-        vals = vals[:-2]
+        samples, total_envs, ranks = vals[-3:]
+        level = vals[-4] / ranks
+        vals = vals[:-4]
         fin_ret, fin_len, fin_n, rew_sum, delta_sum = vals[:5]
         k = len(self.cost_names)
         cost_sum, viol = vals[5:5 + k], vals[5 + k:5 + 2 * k]
@@ -113,6 +129,7 @@ class RolloutStats:
             "cost_mean": {n: cost_sum[i] / max(samples, 1)
                           for i, n in enumerate(self.cost_names)},
             "episode": {}, "terms": {},
+            "curriculum_level": level if self._has_level else None,
         }
         for i, n in enumerate(ep_names):
             s, w = rest[2 * i], rest[2 * i + 1]
@@ -205,6 +222,8 @@ class TrainLogger:
                 s[f"CaT/{n}_running_max"] = r["cat_running_max"][i]
         for n, v in r["episode"].items():
             s[f"Episode/{n}"] = v
+        if r.get("curriculum_level") is not None:
+            s["Curriculum/level"] = r["curriculum_level"]
         for n, v in r["terms"].items():
             s[f"Terms/{n}"] = v
         return s
@@ -217,6 +236,8 @@ class TrainLogger:
                "collection_time": f"{r['collection_time']:.4f}",
                "learn_time": f"{r['learn_time']:.4f}"}
         row.update({f"Episode/{n}": v for n, v in r["episode"].items()})
+        if r.get("curriculum_level") is not None:
+            row["curriculum_level"] = r["curriculum_level"]
         row.update({f"{n}_violation": r["violation"][n] for n in self.cost_names})
         new = self._csv_fields is None
         if new:   # columns are fixed by the first row written
@@ -232,7 +253,13 @@ class TrainLogger:
         rew = r["mean_reward"]
         rew_s = f"{rew:8.3f}" if math.isfinite(rew) else "     n/a"
         viol = " ".join(f"{n} {100.0 * r['violation'][n]:.1f}%" for n in self.cost_names)
-        return (f"[it {it}] {r['steps_per_s']:9.0f} steps/s | reward {rew_s} | "
+        ep = r["episode"]
+        task = "".join(f" {k} {100.0 * ep[k]:.0f}%" for k in ("arrival", "success", "fall")
+                       if k in ep and math.isfinite(ep[k]))
+        if r.get("curriculum_level") is not None:
+            task += f" level {r['curriculum_level']:.0f}"
+        task = f" |{task}" if task else ""
+        return (f"[it {it}] {r['steps_per_s']:9.0f} steps/s | reward {rew_s}{task} | "
                 f"step reward {r['mean_step_reward']:.4f} | viol: {viol} | "
                 f"coll {r['collection_time']:.2f}s learn {r['learn_time']:.2f}s")
 
