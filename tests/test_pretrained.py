@@ -1,16 +1,21 @@
-"""The policy shipped in the package: it loads on CPU, fits the Sim's contract, and the README's
-main job (``corridorpush play`` with no policy argument) runs it end to end.
+"""The policy shipped in the package: it loads on CPU, fits the Sim's contract, the README's main
+job (``corridorpush play`` with no policy argument) runs it end to end, and it pushes a box to the
+goal inside the corridor on a fixed easy task.
 
-It is an early checkpoint (see corridorpush/policies/full.json): this file checks the plumbing, not
-that it pushes the box (issue 6 adds that test with the trained policy)."""
+It is a partly trained checkpoint (corridorpush/policies/full.json, docs/results.md): it pushes,
+but does not yet stop at the goal, so the easy test asks for the box at the goal with robot and box
+inside the corridor up to that moment (what happens after the arrival is Table XI's business)."""
 
 import json
 from pathlib import Path
 
+import numpy as np
 import torch
 
 import corridorpush
 from corridorpush.cli import main
+from corridorpush.evaluation import harness
+from corridorpush.evaluation.missions import mission_from_dict, run_mission
 from corridorpush.learn.checkpoint import load_policy
 
 POLICIES = Path(corridorpush.__file__).resolve().parent / "policies"
@@ -34,3 +39,27 @@ def test_main_job_runs_the_shipped_policy(tmp_path):
     assert result  # a real run's record
     png = out / "straight_gap_pretrained.png"
     assert png.exists() and png.stat().st_size > 10_000
+
+
+# A straight push on flat ground: robot 0.7 m behind a 0.4 m, 4 kg cube, goal 2 m ahead, one
+# 1.2 m wide corridor that reaches 0.8 m past the goal. Seed 0, two envs (two noise streams).
+EASY = {"name": "easy_push", "bounds": [-3, 5, -3, 3], "terrain": "flat", "episode_s": 10.0,
+        "robot": {"pos": [-0.7, 0.0], "yaw": 0.0},
+        "box": {"pos": [0.0, 0.0], "size": 0.4, "mass": 4.0}, "goal": [2.0, 0.0],
+        "corridors": [{"vertices": [[-1.3, -0.6], [2.8, -0.6], [2.8, 0.6], [-1.3, 0.6]],
+                       "local_goal": [2.0, 0.0]}]}
+
+
+def test_shipped_policy_pushes_the_box_to_the_goal_inside_the_corridor():
+    path = POLICIES / "full.pt"
+    res = run_mission(mission_from_dict(EASY), harness.checkpoint_policy(path, "cpu"),
+                      harness.checkpoint_config(path), device="cpu", seed=0, repeats=2)
+    out, tr = res.outcomes, res.trajectories
+    assert out.arrived.all(), f"box-to-goal distance at the end: {out.final_dist}"
+    assert (out.first_arrival_time < 9.0).all() and not out.fell.any()
+    inside = tr.robot_inside & tr.box_inside
+    for i in range(2):
+        t = int(round(out.first_arrival_time[i] / tr.dt))   # recorded steps up to the arrival
+        assert inside[:t, i].all(), f"env {i} left the corridor before the box arrived"
+    # the box really travelled from its start to the goal (not a scoring artefact)
+    assert np.linalg.norm(tr.box_xy[-1] - tr.box_xy0, axis=-1).min() > 1.5
