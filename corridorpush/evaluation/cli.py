@@ -185,6 +185,28 @@ def run_play(args) -> dict:
     return {"paths": files, "rows": rows}
 
 
+def add_curve_parser(sub) -> argparse.ArgumentParser:
+    p = sub.add_parser("curve", help="plot success and arrival vs training minutes from a run's "
+                                     "progress.csv")
+    p.add_argument("run", help="run folder (its progress.csv) or a progress.csv file")
+    p.add_argument("--out", default=None, help="PNG path (default: <run>/learning_curve.png)")
+    p.add_argument("--window", type=int, default=20, help="iterations per moving mean")
+    p.add_argument("--title", default="")
+    p.set_defaults(func=run_curve)
+    return p
+
+
+def run_curve(args) -> Path:
+    src = Path(args.run)
+    csv_path = src / "progress.csv" if src.is_dir() else src
+    if not csv_path.is_file():
+        raise ValueError(f"run = {args.run!r}: no progress.csv there")
+    out = Path(args.out) if args.out else csv_path.parent / "learning_curve.png"
+    path = plots.plot_learning_curve(csv_path, out, args.window, args.title)
+    print(f"wrote {path}")
+    return path
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="corridorpush")
     sub = parser.add_subparsers(dest="command", required=True)

@@ -203,6 +203,38 @@ def animate_topdown(sc: Scene, path: str | Path, fps: int = 25, max_frames: int 
     return path
 
 
+def plot_learning_curve(progress_csv: str | Path, path: str | Path, window: int = 20,
+                        title: str = "") -> Path:
+    """Success and arrival of the training episodes against training minutes, from a run's
+    ``progress.csv`` (columns ``wall_time``, ``Episode/arrival``, ``Episode/success``), each a
+    ``window``-iteration mean over the iterations in which episodes ended."""
+    import csv
+
+    if window < 1:
+        raise ValueError(f"window = {window} is outside the allowed range [1, inf)")
+    with open(progress_csv, newline="") as f:
+        rows = list(csv.DictReader(f))
+    need = ("wall_time", "Episode/arrival", "Episode/success")
+    if not rows or any(k not in rows[0] for k in need):
+        raise ValueError(f"{progress_csv}: needs rows with columns {', '.join(need)}")
+    num = lambda r, k: float(r[k]) if r.get(k) not in (None, "") else np.nan  # noqa: E731
+    minutes = np.array([num(r, "wall_time") for r in rows]) / 60.0
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    for key, label in (("Episode/arrival", "arrival (box at final goal)"),
+                       ("Episode/success", "success (arrival, inside throughout)")):
+        v = np.array([num(r, key) for r in rows]) * 100.0
+        ok = np.isfinite(v)
+        c = np.convolve(np.where(ok, v, 0.0), np.ones(window), "full")[:len(v)]
+        n = np.convolve(ok.astype(float), np.ones(window), "full")[:len(v)]
+        ax.plot(minutes, np.where(n > 0, c / np.maximum(n, 1), np.nan), label=label)
+    ax.set_xlabel("training time [min]")
+    ax.set_ylabel("share of training episodes [%]")
+    ax.set_title(title or f"{len(rows)} iterations ({window}-iteration mean)", fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
 def _save(fig, path, top: float = 1.0) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
