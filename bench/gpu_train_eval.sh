@@ -3,7 +3,7 @@
 # resumes the run already on the machine), Table XI evaluation and missions, packed into at most
 # 8 files under $OUT. Every step is switched by an environment variable:
 #
-#   GPUTEST=1         tests/test_gpu.py (CPU/CUDA agreement, stream ordering)
+#   GPUTEST=1         tests/test_gpu.py (CPU/CUDA agreement, stream ordering), in the background
 #   BENCH=1           bench/env_steps.py --split at 1024, 4096, 8192 envs (defaults)
 #   VARIANTS="a:k=v,k=v b:k=v"  the same bench at 4096 envs for each variant; with PICK=1 the
 #                     fastest sane variant (full step, random actions) becomes the training
@@ -38,8 +38,11 @@ EVAL=${EVAL:-}; post=20
 { nvidia-smi --query-gpu=name,memory.total --format=csv,noheader; git log -1 --format='commit %h %s'; } | tee "$SUM"
 
 if [ -n "${GPUTEST:-}" ]; then
-  timeout 120 python3 -m pytest -q -x -p no:cacheprovider tests/test_gpu.py > /tmp/logs/gputest.log 2>&1
-  echo "gpu tests exit $? ($(elapsed) s): $(grep -a -E 'passed|failed|error' /tmp/logs/gputest.log | tail -n 1)" | tee -a "$SUM"
+  # in the background: its CPU half compiles Warp's CPU kernels (minutes on a bare machine) on the
+  # cores that training leaves idle; reported before the results are packed
+  ( timeout $(( CMD_S - 60 )) python3 -m pytest -q -x -p no:cacheprovider tests/test_gpu.py \
+      > /tmp/logs/gputest.log 2>&1; echo "exit $?" >> /tmp/logs/gputest.log ) &
+  gputest_pid=$!
 fi
 if [ -n "${BENCH:-}" ]; then
   python3 bench/env_steps.py --device $DEV --envs $BENVS --steps 40 --repeats 2 --split \
@@ -108,6 +111,10 @@ if [ -n "${PLAY:-}" ]; then
   timeout 90 python3 -m corridorpush play --mission all --checkpoint /tmp/runs/full/model_latest.pt \
       --device $DEV --out /tmp/play --repeats 8 > /tmp/logs/play.log 2>&1
   echo "play exit $?" | tee -a "$SUM"; tail -n 8 /tmp/logs/play.log >> "$SUM"
+fi
+if [ -n "${gputest_pid:-}" ]; then
+  wait "$gputest_pid"
+  echo "gpu tests ($(elapsed) s): $(grep -a -E 'passed|failed|skipped|error|^exit' /tmp/logs/gputest.log | tail -n 2 | tr '\n' ' ')" | tee -a "$SUM"
 fi
 for r in /tmp/runs/*/; do cp "$r/progress.csv" /tmp/logs/progress_$(basename "$r").csv 2>/dev/null
   cp "$r/config.json" /tmp/logs/config_$(basename "$r").json 2>/dev/null; done

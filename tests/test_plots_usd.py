@@ -176,3 +176,19 @@ def test_play_usd_without_usd_core_fails_before_running(tmp_path, monkeypatch, c
     assert rc == 2
     assert "usd-core" in capsys.readouterr().err
     assert not (tmp_path / "p" / "straight_gap_pretrained_result.json").exists()
+
+
+def test_learning_curve_from_progress_csv(tmp_path):
+    from corridorpush.cli import main
+    csv_path = tmp_path / "progress.csv"
+    lines = ["iteration,wall_time,Episode/arrival,Episode/success"]
+    lines += [f"{i},{6.0 * i},{'' if i % 5 == 0 else min(1.0, i / 50)},{i / 100}"
+              for i in range(1, 60)]
+    csv_path.write_text("\n".join(lines) + "\n")
+    assert main(["curve", str(tmp_path)]) == 0
+    png = tmp_path / "learning_curve.png"
+    assert png.stat().st_size > 10_000 and Image.open(png).size[0] > 300
+    (tmp_path / "bad.csv").write_text("iteration,wall_time\n1,2\n")
+    assert main(["curve", str(tmp_path / "bad.csv")]) == 2
+    with pytest.raises(ValueError, match="window"):
+        plots.plot_learning_curve(csv_path, tmp_path / "x.png", window=0)
