@@ -28,7 +28,7 @@ from .config import ACTOR_FRAME_DIM, COST_NAMES, CRITIC_PRIV_DIM, REWARD_NAMES, 
 from .env import Observation, StepResult
 from .kernels import actuation, gather, resets
 from .kernels import stats as _stats
-from .state import SimArrays, TorchState, allocate_sim_arrays
+from .state import SimArrays, TorchState, allocate_sim_arrays, warp_fields
 from .task import TaskLayer
 
 
@@ -42,13 +42,6 @@ def _resolve_device(device) -> wp.context.Device:
 
 _DYNAMIC = ("_kp", "_kd", "_strength", "_offset", "_lag", "_disturbance")
 """Sim attributes (Warp arrays) that belong to a resumable state."""
-
-
-def _dataclass_arrays(obj) -> dict[str, wp.array]:
-    import dataclasses
-
-    return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)
-            if isinstance(getattr(obj, f.name), wp.array)}
 
 
 def _quiet_solver(solver) -> None:
@@ -365,8 +358,8 @@ class Sim:
     # ------------------------------------------------------------------------------- internals
     def _resumable_arrays(self) -> dict[str, wp.array]:
         """The Warp arrays of the dynamic state, by checkpoint key (see state_dict)."""
-        arrays = {f"task.{k}": v for k, v in _dataclass_arrays(self.task.arrays).items()}
-        arrays.update({f"sim.{k}": v for k, v in _dataclass_arrays(self.arrays).items()})
+        arrays = {f"task.{k}": v for k, v in warp_fields(self.task.arrays).items()}
+        arrays.update({f"sim.{k}": v for k, v in warp_fields(self.arrays).items()})
         arrays.update({k: getattr(self, k) for k in _DYNAMIC})
         arrays["joint_q"], arrays["joint_qd"] = self._s0.joint_q, self._s0.joint_qd
         d = getattr(self.solver, "mjw_data", None)

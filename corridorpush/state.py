@@ -83,14 +83,15 @@ class SimArrays:
     seed ``wp.rand_init(seed + salt, env * 1_000_003 + counter)`` so runs are reproducible."""
 
 
+def warp_fields(obj) -> dict[str, wp.array]:
+    """The Warp-array fields of a dataclass instance (SimArrays, TaskArrays), by name."""
+    return {f.name: getattr(obj, f.name) for f in fields(obj)
+            if isinstance(getattr(obj, f.name), wp.array)}
+
+
 def torch_views(obj) -> dict[str, torch.Tensor]:
     """Zero-copy torch views of every Warp array field of a dataclass of arrays."""
-    out = {}
-    for f in fields(obj):
-        a = getattr(obj, f.name)
-        if isinstance(a, wp.array):
-            out[f.name] = wp.to_torch(a)
-    return out
+    return {name: wp.to_torch(a) for name, a in warp_fields(obj).items()}
 
 
 class TorchState:
