@@ -4,6 +4,7 @@
     sim = cp.Sim(cp.SimConfig(), num_envs=16, device="cpu")
     obs = sim.reset()
     out = sim.step(actions)   # (16, 12) float32 torch tensor on the sim's device
+    policy, cfg = cp.pretrained()   # the shipped policy and the SimConfig it was trained with
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ __version__ = "0.1.0"
 
 __all__ = ["Sim", "SimConfig", "TrainConfig", "ObservationConfig", "RewardConfig", "CostConfig",
            "RandomizationConfig", "CorridorConfig", "TerrainConfig", "PRESETS", "preset",
-           "REWARD_NAMES", "COST_NAMES", "Observation", "StepResult", "VecEnv"]
+           "REWARD_NAMES", "COST_NAMES", "Observation", "StepResult", "VecEnv", "pretrained"]
 
 
 def __getattr__(name):
@@ -35,4 +36,8 @@ def __getattr__(name):
         from .sim import Sim
 
         return Sim
+    if name == "pretrained":   # torch only, no Warp
+        from .learn.checkpoint import pretrained
+
+        return pretrained
     raise AttributeError(f"module 'corridorpush' has no attribute {name!r}")

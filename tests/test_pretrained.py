@@ -69,3 +69,19 @@ def test_shipped_policy_pushes_the_box_to_the_goal_inside_the_corridor():
     # the box really travelled from its start towards the goal (not a scoring artefact)
     moved = np.linalg.norm(tr.box_xy[-1] - tr.box_xy0, axis=-1)
     assert (moved[np.array(good)] > 1.5).all()
+
+
+def test_pretrained_api_runs_in_the_sim():
+    policy, cfg = corridorpush.pretrained()
+    assert cfg.terrain.resolution == 0.4 and cfg.solver_iterations == 2   # as trained
+    cfg.terrain.kind = "flat"
+    sim = corridorpush.Sim(cfg, num_envs=2, device="cpu", seed=0)
+    obs = sim.reset()
+    with torch.no_grad():
+        for _ in range(5):
+            out = sim.step(policy(obs.actor))
+            obs = out.obs
+    assert torch.isfinite(out.obs.actor).all() and out.reward.shape == (2,)
+    import pytest
+    with pytest.raises(ValueError, match="allowed: full"):
+        corridorpush.pretrained("nope")

@@ -131,3 +131,27 @@ def load_policy(checkpoint_path: str | Path, device: str | torch.device = "cpu"
     policy = InferencePolicy(actor, norm).to(device).eval()
     policy.dims = dict(dims)
     return policy
+
+
+PRETRAINED = ("full",)
+"""Policies shipped in the package (corridorpush/policies/<name>.pt, described in <name>.json)."""
+
+
+def pretrained(name: str = "full", device: str | torch.device = "cpu"):
+    """A shipped policy and the SimConfig it was trained with: ``(InferencePolicy, SimConfig)``.
+
+        policy, cfg = cp.pretrained()
+        sim = cp.Sim(cfg, num_envs=16, device="cpu")
+        obs = sim.reset()
+        with torch.no_grad():
+            out = sim.step(policy(obs.actor))
+    """
+    from ..config import SimConfig
+
+    if name not in PRETRAINED:
+        raise ValueError(f"name = {name!r}; allowed: {', '.join(PRETRAINED)}")
+    path = Path(__file__).resolve().parents[1] / "policies" / f"{name}.pt"
+    if not path.is_file():
+        raise FileNotFoundError(f"the pretrained policy {path} is not installed")
+    sim = read_checkpoint(path)["configs"].get("sim")
+    return load_policy(path, device), (SimConfig.from_dict(sim) if sim else SimConfig())
