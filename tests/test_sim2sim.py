@@ -161,6 +161,16 @@ def test_bad_arguments(contract):
         simulate_mission(lambda o: np.zeros(12), _mission())
     with pytest.raises(ValueError, match="episode_s"):
         simulate_mission(Zero(contract), _mission(), episode_s=0.001)
+    with pytest.raises(ValueError, match="solver_iterations"):
+        MujocoScene(contract, 0.4, 6.0, solver_iterations=(0, 4))
+
+
+def test_solver_iterations_override(contract):
+    sc = MujocoScene(contract, 0.4, 6.0, solver_iterations=(3, 7))
+    assert (sc.model.opt.iterations, sc.model.opt.ls_iterations) == (3, 7)
+    default = MujocoScene(contract, 0.4, 6.0).model.opt
+    assert (default.iterations, default.ls_iterations) == (contract.sim_config["solver_iterations"],
+                                                          contract.sim_config["solver_ls_iterations"])
 
 
 # ------------------------------------------------------------------------------ end to end

@@ -101,6 +101,9 @@ def add_sim2sim_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--plot", type=Path, default=None,
                    help="write the Fig.-2 path plot of the first run here (a .png; with several "
                         "missions a folder)")
+    p.add_argument("--solver-iterations", type=int, nargs=2, default=None, metavar=("IT", "LS"),
+                   help="MuJoCo solver and line-search iteration caps instead of the contract's "
+                        "(e.g. 10 10 for converged physics under a policy trained with 2 4)")
     p.add_argument("--out", type=Path, default=None, help="write the report as JSON here")
     p.set_defaults(func=run_sim2sim)
     return p
@@ -133,7 +136,8 @@ def run_sim2sim(args) -> int:
                 print(f"\r  {name}: step {t}/{n}", end="", file=sys.stderr, flush=True)
             r = simulate_mission(pol, m, episode_s=args.episode_s,
                                  arrival_tolerance=args.tolerance, friction=args.friction,
-                                 noise_seed=rep if args.noise else None, progress=progress)
+                                 noise_seed=rep if args.noise else None, progress=progress,
+                                 solver_iterations=args.solver_iterations)
             print(file=sys.stderr)
             o = r.result.outcomes
             t_arr = o.first_arrival_time[0]

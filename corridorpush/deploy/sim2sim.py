@@ -73,7 +73,8 @@ class MujocoScene:
     """
 
     def __init__(self, contract: PolicyContract, box_size: float, box_mass: float,
-                 obstacles: np.ndarray | None = None, friction: float = 0.8, xml=GO2_XML):
+                 obstacles: np.ndarray | None = None, friction: float = 0.8, xml=GO2_XML,
+                 solver_iterations: tuple[int, int] | None = None):
         if not (0.05 <= box_size <= 2.0) or not (0.1 <= box_mass <= 100.0):
             raise ValueError(f"box_size = {box_size} m must lie in [0.05, 2] and box_mass = "
                              f"{box_mass} kg in [0.1, 100]")
@@ -95,8 +96,14 @@ class MujocoScene:
         opt.cone = (mujoco.mjtCone.mjCONE_PYRAMIDAL if cone == "pyramidal"
                     else mujoco.mjtCone.mjCONE_ELLIPTIC)
         opt.impratio = float(sim_cfg.get("solver_impratio", 1.0))
-        opt.iterations = int(sim_cfg.get("solver_iterations", 10))
-        opt.ls_iterations = int(sim_cfg.get("solver_ls_iterations", 10))
+        its = (int(sim_cfg.get("solver_iterations", 10)),
+               int(sim_cfg.get("solver_ls_iterations", 10)))
+        if solver_iterations is not None:   # override the contract's caps (e.g. converged 10/10)
+            its = tuple(int(v) for v in solver_iterations)
+            if len(its) != 2 or not all(1 <= v <= 1000 for v in its):
+                raise ValueError(f"solver_iterations = {solver_iterations}: two values "
+                                 "(iterations, line-search iterations) in [1, 1000]")
+        opt.iterations, opt.ls_iterations = its
         world = spec.worldbody
         world.add_geom(name="ground", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05],
                        friction=[friction, 0.005, 0.0001])
@@ -241,10 +248,12 @@ def simulate_mission(policy: ExportedPolicy | Callable[[np.ndarray], np.ndarray]
                      contract: PolicyContract | None = None, episode_s: float | None = None,
                      arrival_tolerance: float = 0.25, friction: float = 0.8,
                      noise_seed: int | None = None, noise_level: float = 1.0,
-                     progress: Callable[[int, int], None] | None = None) -> Sim2SimResult:
+                     progress: Callable[[int, int], None] | None = None,
+                     solver_iterations: tuple[int, int] | None = None) -> Sim2SimResult:
     """Run ``mission`` once in MuJoCo C with ``policy`` ((690,) -> (12,), e.g. load_exported's)
     for ``episode_s`` (default the mission's) or until a termination; score it like the Sim.
-    ``noise_seed``: add the Sim's Table IX observation noise from this seed (default: none)."""
+    ``noise_seed``: add the Sim's Table IX observation noise from this seed (default: none).
+    ``solver_iterations``: (iterations, line-search iterations) instead of the contract's."""
     contract = contract if contract is not None else getattr(policy, "contract", None)
     if not isinstance(contract, PolicyContract):
         raise ValueError("simulate_mission needs the policy's contract (pass an ExportedPolicy or "
@@ -258,7 +267,8 @@ def simulate_mission(policy: ExportedPolicy | Callable[[np.ndarray], np.ndarray]
         raise ValueError(f"episode_s = {horizon} is outside the allowed range [{dt}, 3600] s")
     plan = mission.plan()
     cors, lgs = np.asarray(plan.corridors, float), np.asarray(plan.local_goals, float)
-    scene = MujocoScene(contract, mission.box_size, mission.box_mass, mission.obstacles, friction)
+    scene = MujocoScene(contract, mission.box_size, mission.box_mass, mission.obstacles, friction,
+                        solver_iterations=solver_iterations)
     rng = None if noise_seed is None else np.random.default_rng(int(noise_seed))
     builder = ObservationBuilder(contract, noise_rng=rng, noise_level=noise_level)
     scene.reset(mission.robot_pose, mission.box_pos)
