@@ -82,6 +82,9 @@ class OnPolicyRunner:
             raise ValueError("env.cost_names is empty: the constrained learner needs >= 1 cost")
         validate_train_config(train_cfg, k)
         self.device = torch.device(env.device)
+        if self.device.type == "cuda":   # process-wide switch (TrainConfig.tf32)
+            torch.backends.cuda.matmul.allow_tf32 = bool(train_cfg.tf32)
+            torch.backends.cudnn.allow_tf32 = bool(train_cfg.tf32)
         self.num_envs = int(env.num_envs)
         self.dims = dict(num_actor_obs=int(env.num_actor_obs),
                          num_critic_obs=int(env.num_critic_obs),
