@@ -434,8 +434,8 @@ class TrainConfig:
     tf32: bool = True
     """On CUDA, let the learner's matmuls use TF32 tensor cores (torch's
     ``allow_tf32``; set for the process by the runner). The PPO update is 20 mini-batch steps of
-    three 512-256-128 MLPs over 24 576 samples, about 5 TFLOP an iteration: compute-bound in plain
-    FP32. The Sim does not use torch matmuls."""
+    three 512-256-128 MLPs over 24 576 samples, about 3 TFLOP an iteration: some 50 ms at an
+    H100's plain-FP32 rate. The Sim does not use torch matmuls."""
 
     def validate(self) -> "TrainConfig":
         _check_value("train.num_steps_per_env", self.num_steps_per_env, 1, 10000)
