@@ -18,14 +18,7 @@ from corridorpush.learn.storage import MiniBatch
 TOL = 1e-5  # one tolerance for this module
 
 
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    """Small networks: one intra-op thread is faster, and does not spin against other work on
-    a busy 2-core machine."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def t(x):

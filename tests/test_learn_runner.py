@@ -21,14 +21,7 @@ NET = ["--set", "train.actor_hidden_dims=[16,16]", "--set", "train.critic_hidden
        "--set", "train.num_steps_per_env=8", "--device", "cpu", "--num-envs", "16"]
 
 
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    """Small networks: one intra-op thread is faster, and does not spin against other work on
-    a busy 2-core machine."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def make_runner(method="both", seed=0, env_seed=None, num_envs=16, **kw):

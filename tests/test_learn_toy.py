@@ -15,14 +15,7 @@ TOL = 1e-6  # one tolerance for this module
 ITERATIONS = 25
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_torch_thread():
-    """Small networks: one intra-op thread is faster, and does not spin against other work on
-    a busy 2-core machine."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def test_toy_step_hand_computed():
