@@ -49,16 +49,21 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
-        result = args._run(args)
-    except ValueError as exc:  # bad input: one clear line, exit code 2
-        print(f"corridorpush {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+def _execute(args: argparse.Namespace) -> int:
+    result = args._run(args)
     return result if isinstance(result, int) else 0
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+def run(argv: list[str] | None = None) -> int:
+    """Parse ``argv`` and run the command; bad input raises ``ValueError`` (for callers and
+    tests that want the exception; ``main`` turns it into exit code 2)."""
+    return _execute(build_parser().parse_args(argv))
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return _execute(args)
+    except ValueError as exc:  # bad input: one clear line, exit code 2
+        print(f"corridorpush {args.command}: error: {exc}", file=sys.stderr)
+        return 2

@@ -176,14 +176,13 @@ def run_sim2sim(args) -> int:
 
 
 def main(argv=None) -> int:
-    """Stand-alone entry (``python -m corridorpush.deploy.cli export ...``)."""
-    parser = argparse.ArgumentParser(prog="corridorpush")
-    sub = parser.add_subparsers(dest="command", required=True)
-    add_export_parser(sub)
-    add_sim2sim_parser(sub)
-    args = parser.parse_args(argv)
-    return args.func(args)
+    """``corridorpush`` with the exception left to the caller (bad input raises ValueError)."""
+    from ..cli import run
+
+    return run(argv)
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    from ..cli import main as _main
+
+    raise SystemExit(_main())

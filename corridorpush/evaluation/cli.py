@@ -1,8 +1,8 @@
 """``corridorpush evaluate`` (Table XI) and ``corridorpush play`` (missions): parsers and runners.
 
 The top-level ``corridorpush/cli.py`` registers these with ``add_evaluate_parser(subparsers)`` /
-``add_play_parser(subparsers)``; each parser's default ``func`` is its ``run_*``. Without it:
-``python -m corridorpush.evaluation.cli evaluate ...``.
+``add_play_parser(subparsers)``; each parser's default ``func`` is its ``run_*``.
+``python -m corridorpush.evaluation.cli evaluate ...`` runs the same command line.
 """
 
 from __future__ import annotations
@@ -208,16 +208,10 @@ def run_curve(args) -> Path:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="corridorpush")
-    sub = parser.add_subparsers(dest="command", required=True)
-    add_evaluate_parser(sub)
-    add_play_parser(sub)
-    args = parser.parse_args(argv)
-    try:
-        args.func(args)
-    except ValueError as e:
-        parser.error(str(e))
-    return 0
+    """The ``corridorpush`` command line (``python -m corridorpush.evaluation.cli ...``)."""
+    from ..cli import main as _main
+
+    return _main(argv)
 
 
 if __name__ == "__main__":
