@@ -117,7 +117,10 @@ def load_policy(checkpoint_path: str | Path, device: str | torch.device = "cpu"
     Returns an :class:`InferencePolicy` in eval mode: raw actor observation (B, A) -> mean
     action (B, U). Its ``.dims`` attribute gives ``num_actor_obs``, ``num_actions``, ...
     """
-    ckpt = read_checkpoint(checkpoint_path, map_location=device)
+    return _policy_from(read_checkpoint(checkpoint_path, map_location=device), device)
+
+
+def _policy_from(ckpt: dict, device) -> InferencePolicy:
     dims, train = ckpt["dims"], ckpt["configs"]["train"]
     actor = MLP(dims["num_actor_obs"], train["actor_hidden_dims"], dims["num_actions"])
     actor_sd = {k[len("actor."):]: v for k, v in ckpt["policy"].items()
@@ -153,5 +156,6 @@ def pretrained(name: str = "full", device: str | torch.device = "cpu"):
     path = Path(__file__).resolve().parents[1] / "policies" / f"{name}.pt"
     if not path.is_file():
         raise FileNotFoundError(f"the pretrained policy {path} is not installed")
-    sim = read_checkpoint(path)["configs"].get("sim")
-    return load_policy(path, device), (SimConfig.from_dict(sim) if sim else SimConfig())
+    ckpt = read_checkpoint(path, map_location=device)
+    sim = ckpt["configs"].get("sim")
+    return _policy_from(ckpt, device), (SimConfig.from_dict(sim) if sim else SimConfig())

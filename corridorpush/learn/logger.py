@@ -57,8 +57,7 @@ class RolloutStats:
         self._cost_sum, self._viol_count = z(k), z(k)
         self._episode: dict[str, torch.Tensor] = {}   # name -> (2,) [weighted sum, weight]
         self._terms: dict[str, torch.Tensor] = {}     # name -> () sum of per-step means
-        self._level = z(1)
-        self._has_level = False
+        self._level_src = None   # the env's level tensor (a view that the env keeps current)
         self.steps = 0
         self.samples = 0
 
@@ -84,11 +83,8 @@ class RolloutStats:
         if fall is not None:   # share of the finished episodes that ended in a fall
             acc = self._episode.setdefault("fall", torch.zeros(2, device=self.device))
             acc += torch.stack([(fall.to(torch.float32) * done_f).sum(), n_done])
-        level = info.get("curriculum_level")
-        if level is not None:   # the level at the iteration's last step
-            self._level.copy_(torch.as_tensor(level, dtype=torch.float32,
-                                              device=self.device).reshape(-1)[:1])
-            self._has_level = True
+        if info.get("curriculum_level") is not None:   # read at read(): the last step's level
+            self._level_src = info["curriculum_level"]
         for name, v in (info.get("terms") or {}).items():
             v = torch.as_tensor(v, dtype=torch.float32, device=self.device)
             self._terms[name] = self._terms.get(name, 0.0) + v.mean()
@@ -105,7 +101,9 @@ class RolloutStats:
         parts += [self._episode[n] for n in ep_names]
         # per-step env means, weighted by this rank's env count: sum_r N_r mean_r / sum_r N_r
         parts += [(self._terms[n] * n_envs).reshape(1) for n in term_names]
-        parts.append(self._level)   # summed over ranks, divided by the rank count below
+        level = (torch.zeros(1, device=self.device) if self._level_src is None else
+                 torch.as_tensor(self._level_src, device=self.device).reshape(-1)[:1].float())
+        parts.append(level)   # summed over ranks, divided by the rank count below
         parts.append(torch.tensor([float(self.samples), float(n_envs), 1.0], device=self.device))
         flat = torch.cat(parts)
         if dist is not None:
@@ -129,7 +127,7 @@ class RolloutStats:
             "cost_mean": {n: cost_sum[i] / max(samples, 1)
                           for i, n in enumerate(self.cost_names)},
             "episode": {}, "terms": {},
-            "curriculum_level": level if self._has_level else None,
+            "curriculum_level": level if self._level_src is not None else None,
         }
         for i, n in enumerate(ep_names):
             s, w = rest[2 * i], rest[2 * i + 1]
