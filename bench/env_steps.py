@@ -95,8 +95,15 @@ def time_split(sim, steps: int) -> dict:
     """Milliseconds per policy step of each stage, each captured in its own graph and timed
     alone from a standing start (zero actions): collision (4 x collide), solver (4 x
     SolverMuJoCo step), contact sensors, gather, task layer (geometry, rewards, costs, terminations,
-    resampling, observations). Their sum vs the full step shows what the step costs."""
+    resampling, observations). Their sum vs the full step shows what the step costs.
+
+    The stages are timed on a settled scene (50 policy steps of zero actions after a reset):
+    right after a reset the robots are still in the air above the terrain and the collision
+    stage has little to do."""
     sim.reset()
+    zero = torch.zeros(sim.num_envs, 12, device=sim.device)
+    for _ in range(50):
+        sim.step(zero)
     cfg, s0, s1 = sim.cfg, sim._s0, sim._s1
 
     def collide():

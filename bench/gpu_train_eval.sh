@@ -5,6 +5,8 @@
 #
 #   GPUTEST=1         tests/test_gpu.py (CPU/CUDA agreement, stream ordering), in the background
 #   BENCH=1           bench/env_steps.py --split at 1024, 4096, 8192 envs (defaults)
+#   PROFILE=1         bench/profile_step.py at 4096 envs: GPU time per kernel of one policy step;
+#                     PROFILE="1 a:k=v b:k=v" profiles these variants too
 #   VARIANTS="a:k=v,k=v b:k=v"  the same bench at 4096 envs for each variant; with PICK=1 the
 #                     fastest sane variant (full step, random actions) becomes the training
 #                     config of a new run (written to /tmp/train_sets); PICK_FROM="default a"
@@ -48,6 +50,14 @@ if [ -n "${BENCH:-}" ]; then
   python3 bench/env_steps.py --device $DEV --envs $BENVS --steps 40 --repeats 2 --split \
       --terrain "$TERRAIN" --out /tmp/bench/default > /tmp/logs/bench_default.log 2>&1
   echo "bench exit $? ($(elapsed) s)" | tee -a "$SUM"; grep -a "envs \|^|\|ms per\|Device" /tmp/logs/bench_default.log | tee -a "$SUM"
+fi
+if [ -n "${PROFILE:-}" ]; then
+  # per-kernel GPU time of one policy step (bench/profile_step.py), PROFILE="name:k=v ..." adds variants
+  pargs=(); for v in ${PROFILE#1}; do pargs+=(--variant "$v"); done
+  python3 bench/profile_step.py --device $DEV --envs $VENVS --steps 10 --terrain "$TERRAIN" \
+      --out /tmp/bench/profile "${pargs[@]}" > /tmp/logs/profile.log 2>&1
+  echo "profile exit $? ($(elapsed) s)" | tee -a "$SUM"; grep -a "^## \|^graph wall\|^sanity" /tmp/logs/profile.log | tee -a "$SUM"
+  grep -a "^| " /tmp/logs/profile.log | head -n 14 | tee -a "$SUM"
 fi
 if [ -n "${VARIANTS:-}" ]; then
   vargs=(); for v in $VARIANTS; do vargs+=(--variant "$v"); done

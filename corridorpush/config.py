@@ -31,6 +31,12 @@ from typing import Any
 from .layout import (ACTOR_FRAME_DIM, ACTOR_TERMS, COST_NAMES, CRITIC_PRIV_DIM,  # noqa: F401
                      CRITIC_TERMS, REWARD_NAMES)
 
+# robot shapes that meet the ground under ``SimConfig.terrain_colliders`` (None: all of them)
+TERRAIN_COLLIDERS = {
+    "all": None,
+    "low": ("trunk_collision", "head_lower", "calf_upper", "calf_lower", "foot"),
+}
+
 
 def _check_range(name: str, r: tuple[float, float], lo: float = -math.inf, hi: float = math.inf):
     if len(r) != 2:
@@ -330,6 +336,12 @@ class SimConfig:
     """``newton``: Newton's CollisionPipeline. MuJoCo's own contacts throw boxes off heightfields
     (mujoco_warp) and give no per-shape contact forces to our sensors, so they are not offered."""
     rigid_gap: float = 0.01
+    terrain_colliders: str = "all"
+    """Which robot shapes collide with the ground: ``all`` (every collision shape of
+    robots/go2.xml) or ``low`` (feet, calves, trunk and the lower head sphere: the shapes that
+    touch the ground when the robot stands, stumbles or falls; hips, thighs and the upper head
+    cylinder then pass through it). Against the box and obstacles every shape collides either way.
+    ``low`` is a speed variant of the bench (fewer heightfield pairs per world)."""
     nconmax: int = 64
     njmax: int = 160
     env_spacing: float = 0.0
@@ -371,6 +383,9 @@ class SimConfig:
         if self.solver_cone not in ("pyramidal", "elliptic"):
             raise ValueError(f"sim.solver_cone = {self.solver_cone!r}; allowed: pyramidal, elliptic")
         _check_value("sim.solver_impratio", self.solver_impratio, 0.0, 1000.0, lo_open=True)
+        if self.terrain_colliders not in TERRAIN_COLLIDERS:
+            raise ValueError(f"sim.terrain_colliders = {self.terrain_colliders!r}; allowed: "
+                             + ", ".join(TERRAIN_COLLIDERS))
         if self.contacts != "newton":
             raise ValueError(f"sim.contacts = {self.contacts!r}; allowed: newton")
         _check_value("sim.nconmax", self.nconmax, 8, 4096)

@@ -186,6 +186,34 @@ def build_scene(cfg: SimConfig, num_envs: int, device, seed: int) -> Scene:
     return Scene(model, params, terrain, shape_index, obstacle_shapes, robot_range, box_shape)
 
 
+def contact_pairs(model: newton.Model, terrain_colliders: str) -> wp.array | None:
+    """The explicit broad phase's shape pairs (None: Newton's own list, every robot shape against
+    the ground). ``terrain_colliders`` (``SimConfig``) names the robot shapes kept against the
+    ground (``ground`` or ``terrain``); every other pair is kept as it is."""
+    from .config import TERRAIN_COLLIDERS
+
+    keep = TERRAIN_COLLIDERS[terrain_colliders]
+    if keep is None:
+        return None
+    names = [lbl.split("/")[-1] for lbl in model.shape_label]
+    ground = np.array([n in ("ground", "terrain") for n in names])
+    # robot shapes are named e.g. FL_calf_lower; keep those whose name ends in a kept part
+    robot_low = np.array([any(n == k or n.endswith("_" + k) for k in keep) for n in names])
+    pairs = model.shape_contact_pairs.numpy()
+    a, b = pairs[:, 0], pairs[:, 1]
+    vs_ground = ground[a] | ground[b]
+    other = np.where(ground[a], b, a)
+    robot = np.zeros(len(names), bool)
+    robot[_robot_shape_ids(names)] = True
+    drop = vs_ground & robot[other] & ~robot_low[other]
+    return wp.array(pairs[~drop], dtype=wp.vec2i, device=model.device)
+
+
+def _robot_shape_ids(names: list[str]) -> list[int]:
+    box_or_world = ("box_shape", "ground", "terrain")
+    return [i for i, n in enumerate(names) if n not in box_or_world and not n.startswith("obstacle_")]
+
+
 def _fix_heightfield_aabbs(model: newton.Model) -> None:
     """Newton 1.8 gives every heightfield the first one's collision bounding box when Newton
     contacts are used; rewrite each from its own source (half extents, height range, scale)."""

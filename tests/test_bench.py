@@ -39,3 +39,22 @@ def test_env_steps_cpu(tmp_path):
 def test_env_steps_bad_variant():
     with pytest.raises(SystemExit, match="NAME:KEY=VALUE"):
         _bench().main(["--device", "cpu", "--envs", "2", "--variant", "nokv"])
+
+
+def test_profile_step_cpu(tmp_path):
+    """bench/profile_step.py runs on CPU (no CUDA activity to time: an empty kernel table) and
+    writes its report; the stage of a kernel comes from its name."""
+    spec = importlib.util.spec_from_file_location("profile_step",
+                                                  ROOT / "bench" / "profile_step.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main(["--device", "cpu", "--envs", "2", "--steps", "1", "--terrain", "flat",
+                     "--out", str(tmp_path)]) == 0
+    data = json.loads((tmp_path / "profile.json").read_text())
+    run = data["runs"][0]
+    assert run["sanity"]["sane"] and run["graph_ms_per_step"] > 0 and run["eager_ms_per_step"] > 0
+    assert "## default, 2 envs" in (tmp_path / "profile.md").read_text()
+    assert mod.stage_of("narrow_phase_heightfield_kernel") == "collision"
+    assert mod.stage_of("solve_init_jaref") == "solver/other"
+    with pytest.raises(SystemExit, match="--steps 0"):
+        mod.main(["--device", "cpu", "--steps", "0"])

@@ -285,3 +285,32 @@ def test_episode_arrival_and_success_rates():
     # arrival: envs 0, 1 of 4; success: env 0 only (env 1's robot stood outside its corridor)
     assert float(ep["arrival"]) == pytest.approx(0.5)
     assert float(ep["success"]) == pytest.approx(0.25)
+
+
+def test_terrain_colliders_low_drops_only_high_shapes_against_the_ground():
+    """``terrain_colliders='low'``: hips, thighs and the head cylinder no longer meet the
+    terrain; every pair with the box stays; the robot still stands on rough ground."""
+    cfg = quiet_cfg(terrain_colliders="low")
+    cfg.terrain.kind = "rough"
+    sim = make(cfg)
+    names = [lbl.split("/")[-1] for lbl in sim.model.shape_label]
+    full = {(names[a], names[b]) for a, b in sim.model.shape_contact_pairs.numpy()}
+    kept = {(names[a], names[b]) for a, b in sim.pipeline.shape_pairs_filtered.numpy()}
+    dropped = full - kept
+    assert kept <= full and dropped
+    for a, b in dropped:
+        robot = a if b == "terrain" else b
+        assert "terrain" in (a, b)
+        assert robot.endswith(("hip_collision", "thigh_collision")) or robot == "head_upper"
+    for leg in ("FL", "FR", "RL", "RR"):
+        for part in ("foot", "calf_lower", "calf_upper", "thigh_collision"):
+            assert any(f"{leg}_{part}" in p and "box_shape" in p for p in kept)
+    assert any("trunk_collision" in p and "terrain" in p for p in kept)
+    sim.reset()
+    zero = torch.zeros(N, 12)
+    for _ in range(100):
+        sim.step(zero)
+    h = base_height(sim)
+    assert (h > 0.25).all() and (h < 0.35).all(), f"height above terrain {h}"
+    with pytest.raises(ValueError, match="sim.terrain_colliders.*allowed: all, low"):
+        SimConfig(terrain_colliders="feet").validate()
