@@ -15,6 +15,8 @@
 #                     there is resumed, else RESUME_FROM=<learner checkpoint> seeds the learner
 #   CMD_S=560         the whole command's wall budget [s]: training stops in time for what follows
 #   SETS="k=v ..."    extra --set overrides of a new run
+#   RUN_NAME=x        train into /tmp/runs/x instead (e.g. a variant seeded with
+#                     RESUME_FROM=/tmp/runs/full/model_latest.pt)
 #   EVAL="full noc"   Table XI for these runs (216 trials per cell), PLAY=1 the missions (Full)
 #   PACK_CACHE=1      bring Warp's kernel cache back in parts (carry them as .warpcache_a/b next time)
 #   ENVS=4096 TERRAIN=mixed DEV=cuda:0 (BENVS, VENVS: the benchmarks' env counts; DEV=cpu and
@@ -80,7 +82,7 @@ fi
 tar -C /tmp -czf "$OUT/bench.tgz" bench logs 2>/dev/null
 
 if [ -n "$PRESET" ]; then
-  RUN=/tmp/runs/$PRESET
+  NAME=${RUN_NAME:-$PRESET}; RUN=/tmp/runs/$NAME
   args=(--preset "$PRESET" --num-envs "$ENVS" --device $DEV --max-iterations 100000 --run-dir "$RUN")
   if [ -f "$RUN/model_latest.pt" ]; then args+=(--resume "$RUN")
   else
@@ -89,12 +91,12 @@ if [ -n "$PRESET" ]; then
   fi
   budget=$(( CMD_S - $(elapsed) - post ))
   echo "train $PRESET for $budget s: ${args[*]}" | tee -a "$SUM"
-  python3 -m corridorpush train "${args[@]}" --time-limit-s "$budget" >> /tmp/logs/train_$PRESET.log 2>&1
+  python3 -m corridorpush train "${args[@]}" --time-limit-s "$budget" >> /tmp/logs/train_$NAME.log 2>&1
   echo "train exit $? at $(elapsed) s" | tee -a "$SUM"
-  grep -a "^\[it\|rror\|Traceback" /tmp/logs/train_$PRESET.log | tail -n 4 | tee -a "$SUM"
+  grep -a "^\[it\|rror\|Traceback" /tmp/logs/train_$NAME.log | tail -n 4 | tee -a "$SUM"
   # policy-only copy (small, ships) and a learner checkpoint without the Sim state (resumes the
   # learner on a fresh machine), split under the 16 MiB a returned file may have
-  python3 - "$RUN/model_latest.pt" "$OUT/${PRESET}_policy.pt" /tmp/${PRESET}_learner.pt <<'PY'
+  python3 - "$RUN/model_latest.pt" "$OUT/${NAME}_policy.pt" /tmp/${NAME}_learner.pt <<'PY'
 import sys, torch
 from corridorpush.learn.distributed import shared_env_state
 ck = torch.load(sys.argv[1], map_location="cpu", weights_only=False)
@@ -104,7 +106,7 @@ torch.save(learner, sys.argv[3])
 ck["env"], ck["algorithm"], ck["policy_only"] = {}, {}, True
 torch.save(ck, sys.argv[2])
 PY
-  split -b 15m -d /tmp/${PRESET}_learner.pt "$OUT/${PRESET}_learner.pt.part"
+  split -b 15m -d /tmp/${NAME}_learner.pt "$OUT/${NAME}_learner.pt.part"
 fi
 
 ck=()
