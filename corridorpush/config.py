@@ -328,6 +328,12 @@ class SimConfig:
     of its kernels: changing it recompiles the solver). With thousands of worlds they flood the
     log with thousands of lines a second and slow the step (on the CPU, 500 steps of 8 envs:
     1.53 s quiet vs 2.12 s printing); the step is valid either way."""
+    solver_integrator: str = "euler"
+    """MuJoCo integrator, ``euler`` or ``implicitfast`` (Newton's default). Our PD law is explicit
+    torques and the joints have no damping, so the velocity derivative that implicitfast folds into
+    the mass matrix is zero: both integrate alike (1e-6 m apart after 60 random-action policy
+    steps, float rounding; tests/test_sim.py) and ``euler`` skips computing it (CPU, 8 envs: 1.23
+    vs 1.85 s for 150 policy steps)."""
     solver_cone: str = "pyramidal"
     """MuJoCo friction cone, ``pyramidal`` or ``elliptic``."""
     solver_impratio: float = 1.0
@@ -380,6 +386,9 @@ class SimConfig:
             raise ValueError("sim.default_joint_pos needs 12 values (FL, FR, RL, RR x hip, thigh, "
                              "calf)")
         _check_value("sim.spawn_height", self.spawn_height, 0.1, 2.0)
+        if self.solver_integrator not in ("implicitfast", "euler"):
+            raise ValueError(f"sim.solver_integrator = {self.solver_integrator!r}; allowed: "
+                             "implicitfast, euler")
         if self.solver_cone not in ("pyramidal", "elliptic"):
             raise ValueError(f"sim.solver_cone = {self.solver_cone!r}; allowed: pyramidal, elliptic")
         _check_value("sim.solver_impratio", self.solver_impratio, 0.0, 1000.0, lo_open=True)

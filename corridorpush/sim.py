@@ -123,7 +123,8 @@ class Sim:
         self.solver = newton.solvers.SolverMuJoCo(
             model, use_mujoco_contacts=False, njmax=cfg.njmax, nconmax=cfg.nconmax,
             iterations=cfg.solver_iterations, ls_iterations=cfg.solver_ls_iterations,
-            cone=cfg.solver_cone, impratio=cfg.solver_impratio)
+            cone=cfg.solver_cone, impratio=cfg.solver_impratio,
+            integrator=cfg.solver_integrator)
         if cfg.quiet_solver:
             _quiet_solver(self.solver)
         # contact sensors: forces on the sensed robot shapes; trunk/head against the ground

@@ -314,3 +314,26 @@ def test_terrain_colliders_low_drops_only_high_shapes_against_the_ground():
     assert (h > 0.25).all() and (h < 0.35).all(), f"height above terrain {h}"
     with pytest.raises(ValueError, match="sim.terrain_colliders.*allowed: all, low"):
         SimConfig(terrain_colliders="feet").validate()
+
+
+def test_euler_and_implicitfast_integrate_alike():
+    """The default integrator (euler) and Newton's (implicitfast) give the same trajectory up to
+    float rounding: the PD law is explicit and the joints have no damping."""
+    sims = {}
+    for integ in ("euler", "implicitfast"):
+        cfg = SimConfig(solver_integrator=integ)
+        cfg.terrain.kind = "rough"
+        sims[integ] = cp.Sim(cfg, num_envs=N, device="cpu", seed=3)
+        sims[integ].reset()
+    assert sims["euler"].solver.mjw_model.opt.integrator == 0
+    assert sims["implicitfast"].solver.mjw_model.opt.integrator == 3
+    g = torch.Generator().manual_seed(0)
+    for _ in range(20):
+        a = torch.rand(N, 12, generator=g) * 2 - 1
+        for s in sims.values():
+            s.step(a)
+    e, i = sims["euler"].state, sims["implicitfast"].state
+    assert (e.base_pos - i.base_pos).abs().max() < 1e-5
+    assert (e.joint_pos - i.joint_pos).abs().max() < 1e-4
+    with pytest.raises(ValueError, match="sim.solver_integrator.*allowed"):
+        SimConfig(solver_integrator="rk4").validate()

@@ -11,7 +11,7 @@ gives an action, and the PD law of the Sim (nominal gains, no randomisation)::
     tau    = clip(kp (target - q) - kd qdot, -effort, effort)      (qfrc_applied, every physics step)
 
 runs for ``decimation`` MuJoCo steps of ``physics_dt``. Solver options follow the Sim's
-``SolverMuJoCo`` (Newton solver, implicitfast integrator, the Sim's cone, impratio and iteration
+``SolverMuJoCo`` (Newton solver, the Sim's integrator, the Sim's cone, impratio and iteration
 counts, read from the contract's ``sim_config``). What is the same as in the Sim, step by step:
 
 * spawn: base at ``spawn_height`` above flat ground, yawed, joints at q0, at rest; box at
@@ -88,7 +88,12 @@ class MujocoScene:
         spec = mujoco.MjSpec.from_file(str(xml))
         opt = spec.option
         opt.timestep = contract.physics_dt
-        opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+        integ = sim_cfg.get("solver_integrator", "euler")
+        if integ not in ("euler", "implicitfast"):
+            raise ValueError(f"sim_config.solver_integrator = {integ!r}; allowed: euler, "
+                             "implicitfast")
+        opt.integrator = (mujoco.mjtIntegrator.mjINT_EULER if integ == "euler"
+                          else mujoco.mjtIntegrator.mjINT_IMPLICITFAST)
         opt.solver = mujoco.mjtSolver.mjSOL_NEWTON
         cone = sim_cfg.get("solver_cone", "pyramidal")
         if cone not in ("pyramidal", "elliptic"):
