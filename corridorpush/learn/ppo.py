@@ -157,8 +157,10 @@ class PPO:
                     if cfg.constraint_method in ("cat", "both") else None)
         self.params = list(policy.parameters()) + list(cost_critic.parameters())
         self.learning_rate = float(cfg.learning_rate)
+        # fused on CUDA: one kernel for the whole parameter update (the same arithmetic)
         self.optimizer = torch.optim.Adam(self.params, lr=self.learning_rate,
-                                          weight_decay=cfg.weight_decay)
+                                          weight_decay=cfg.weight_decay,
+                                          fused=torch.device(self.device).type == "cuda")
         self.kappa = penalty_weight(0, cfg.np3o_penalty_init, cfg.np3o_penalty_growth,
                                     cfg.np3o_penalty_max)
         self.storage: RolloutStorage | None = None
