@@ -28,10 +28,13 @@ t_start=$(date +%s)
 elapsed() { echo $(( $(date +%s) - t_start )); }
 . /tmp/devenv.sh
 export WARP_CACHE_PATH=${WARP_CACHE_PATH:-/tmp/warpcache} PYTHONPATH=$PWD:${PYTHONPATH:-}
-# a Warp kernel cache brought back from an earlier machine, in parts carried with the wheel parts
-# (.warpcache_a/warpcache.tar.xz.part00, .warpcache_b/...part01): saves minutes of compilation
-if ls .warpcache_*/warpcache.tar.xz.part* >/dev/null 2>&1 && [ ! -d "$WARP_CACHE_PATH" ]; then
-  mkdir -p "$WARP_CACHE_PATH" && cat .warpcache_*/warpcache.tar.xz.part* | tar -C "$WARP_CACHE_PATH" -xJ
+# a Warp kernel cache brought back from an earlier machine (PACK_CACHE=1), its parts carried in
+# the staging calls and kept in /tmp/carry/warpcache by bench/stage_carry.sh (a carried path is
+# there for its own call only), or carried into this call: saves minutes of compilation
+bash bench/stage_carry.sh > /dev/null
+if ls /tmp/carry/warpcache/warpcache.tar.xz.part* >/dev/null 2>&1 && [ ! -d "$WARP_CACHE_PATH" ]; then
+  mkdir -p "$WARP_CACHE_PATH" && cat /tmp/carry/warpcache/warpcache.tar.xz.part* | tar -C "$WARP_CACHE_PATH" -xJ \
+    || { echo "kernel cache parts incomplete: compiling from scratch"; rm -rf "$WARP_CACHE_PATH"; }
 fi
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT" /tmp/runs /tmp/logs /tmp/bench
 SUM="$OUT/summary.txt"

@@ -135,6 +135,14 @@ class CostConfig:
     pos_limit_target: float = 0.9
     vel_limit_target: float = 1.0
     torque_limit_target: float = 1.0
+    fall_cost: float = 100.0
+    """Added (times each scale) to the two corridor costs at the step an episode ends in a fall
+    or a base contact (not a time-out, not a diverged physics step) [cost-steps]. Without it a
+    fall ends the cost stream, so under NP3O falling is the cheapest way out of a corridor that
+    the robot or the box is about to leave: in 741 iterations of Full training without it the
+    share of episodes that ended in a fall rose from 54 % to 82 % while the steps outside the
+    corridor fell from 94 to 14 per episode (NVIDIA H200, session 3). 100 = 1 / (1 - gamma) at
+    gamma 0.99: a fall costs what staying outside for good costs. 0 turns it off."""
 
     def validate(self):
         k = len(COST_NAMES)
@@ -145,6 +153,7 @@ class CostConfig:
             _check_value(f"cost.thresholds[{n}]", self.thresholds[i], 0.0, 1e4)
         for n in ("pos_limit_target", "vel_limit_target", "torque_limit_target"):
             _check_value(f"cost.{n}", getattr(self, n), 0.0, 2.0, lo_open=True)
+        _check_value("cost.fall_cost", self.fall_cost, 0.0, 1e4)
 
 
 @dataclass

@@ -123,6 +123,7 @@ class TaskLayer:
         rewards.launch_rewards(self.cfg, sim, self.arrays)
         costs.launch_costs(self.cfg, sim, self.arrays)
         terminations.launch_terminations(self.cfg, sim, self.arrays)
+        costs.launch_fall_cost(self.cfg, sim, self.arrays)
         self.accumulate_episode_sums()
 
     def compute_geometry(self, sim: SimArrays) -> None:

@@ -12,6 +12,10 @@ its Table VII scale (``cfg.cost.scales``):
 * torque_limit: ``sum_i I(|tau_i| > torque_limit_target * tau_max_i)``
 
 The activation thresholds ``d_k`` of Table VII are the learner's (J_ck <= d_k), not applied here.
+
+Terminal cost (``add_fall_cost``, after the terminations): at the step an episode ends in a fall
+or a base contact (terminated, not diverged), ``cost.fall_cost`` times the scale is added to
+safe_corridor and box_safe_corridor, so that falling is no way out of the corridor costs.
 """
 
 from __future__ import annotations
@@ -126,4 +130,33 @@ def launch_costs(cfg: SimConfig, sim: SimArrays, task: TaskArrays):
                       float(c.torque_limit_target), s.joint_lower, s.joint_upper,
                       s.joint_vel_limit, s.joint_torque_limit, task.robot_inside, task.box_inside,
                       s.joint_pos, s.joint_vel, s.joint_torque],
+              outputs=[task.cost_terms])
+
+
+@wp.kernel
+def add_fall_cost(
+    # Model:
+    scales: wp.array(dtype=float),
+    fall_cost: float,
+    # Data in:
+    terminated_in: wp.array(dtype=wp.int32),
+    diverged_in: wp.array(dtype=wp.int32),
+    # Data out:
+    cost_terms_out: wp.array2d(dtype=float),
+):
+    """cost_terms[i, corridor costs] += scale * fall_cost where env i fell this step."""
+    i = wp.tid()
+    if terminated_in[i] != 0 and diverged_in[i] == 0:
+        cost_terms_out[i, C_CORRIDOR] += scales[C_CORRIDOR] * fall_cost
+        cost_terms_out[i, C_BOX] += scales[C_BOX] * fall_cost
+
+
+def launch_fall_cost(cfg: SimConfig, sim: SimArrays, task: TaskArrays):
+    """The terminal cost of a fall (after ``launch_terminations``); nothing if it is 0."""
+    if cfg.cost.fall_cost == 0.0:
+        return
+    dev = sim.base_pos.device
+    wp.launch(add_fall_cost, dim=sim.base_pos.shape[0], device=dev,
+              inputs=[prepare(cfg, dev), float(cfg.cost.fall_cost), task.terminated,
+                      task.diverged],
               outputs=[task.cost_terms])

@@ -83,3 +83,30 @@ def test_bad_input_raises():
     task.cost_terms = task.cost_terms[:, :3]
     with pytest.raises(ValueError, match="cost_terms"):
         costs.launch_costs(cfg, sim, task)
+
+
+def test_fall_cost_added_to_the_corridor_costs_of_fallen_envs_only():
+    """A fall (terminated, not diverged) adds fall_cost x scale to the two corridor costs; a
+    time-out, a diverged env and a running env get nothing; fall_cost 0 turns it off."""
+    cfg = SimConfig(num_envs=4)
+    x = ref.neutral_inputs(4)
+    sim, task = ref.to_warp(x, cfg, "cpu")
+    costs.launch_costs(cfg, sim, task)
+    before = task.cost_terms.numpy().copy()
+    # env 0 fell, env 1 timed out (not terminated), env 2 diverged, env 3 runs on
+    task.terminated.assign(np.array([1, 0, 1, 0], np.int32))
+    task.time_out.assign(np.array([0, 1, 0, 0], np.int32))
+    task.diverged.assign(np.array([0, 0, 1, 0], np.int32))
+    costs.launch_fall_cost(cfg, sim, task)
+    got = task.cost_terms.numpy()
+    add = np.zeros_like(before)
+    add[0, K["safe_corridor"]] = 1.0 * cfg.cost.fall_cost          # Table VII scale 1
+    add[0, K["box_safe_corridor"]] = 2.0 * cfg.cost.fall_cost      # Table VII scale 2
+    np.testing.assert_allclose(got, before + add, atol=TOL)
+    off = dataclasses.replace(cfg, cost=dataclasses.replace(cfg.cost, fall_cost=0.0))
+    costs.launch_costs(off, sim, task)
+    costs.launch_fall_cost(off, sim, task)
+    np.testing.assert_allclose(task.cost_terms.numpy(), before, atol=TOL)
+    bad = dataclasses.replace(cfg.cost, fall_cost=-1.0)
+    with pytest.raises(ValueError, match="cost.fall_cost"):
+        bad.validate()
