@@ -287,8 +287,17 @@ class TerrainConfig:
     """Heightfield cell size [m]. 0.4 m: Newton's heightfield collision at 0.2 m cost 5.6x as
     much (11.8 vs 2.1 ms a policy step, 4096 envs, H100; docs/simulation.md), for bumps of at
     most ``max_roughness`` either way."""
+    collider: str = "heightfield"
+    """How Newton collides with the terrain: ``heightfield`` (a Newton heightfield per variant)
+    or ``mesh`` (the same grid as a triangle mesh, two triangles a cell). Newton meets a sphere
+    with a mesh triangle in closed form, with a heightfield triangle through GJK/MPR on its
+    extruded prism: at 4096 envs on an H200 the heightfield contacts took 6.6 of the 11.5 ms of
+    physics in a policy step (docs/simulation.md), most of it for the foot spheres. A speed
+    variant of the bench."""
 
     def validate(self):
+        if self.collider not in ("heightfield", "mesh"):
+            raise ValueError(f"terrain.collider = {self.collider!r}; allowed: heightfield, mesh")
         if self.kind not in ("flat", "rough", "slope", "mixed"):
             raise ValueError(f"terrain.kind = {self.kind!r}; allowed: flat, rough, slope, mixed")
         _check_value("terrain.slope_fraction", self.slope_fraction, 0.0, 1.0)

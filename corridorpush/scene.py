@@ -122,8 +122,11 @@ def build_scene(cfg: SimConfig, num_envs: int, device, seed: int) -> Scene:
     if not terrain.flat:
         n = terrain.resolution
         for v in range(terrain.heights.shape[0]):
-            hfields.append(newton.Heightfield(data=terrain.heights[v], nrow=n, ncol=n,
-                                              hx=terrain.half_size, hy=terrain.half_size))
+            if cfg.terrain.collider == "mesh":
+                hfields.append(terrain_mesh(terrain.heights[v], terrain.half_size))
+            else:
+                hfields.append(newton.Heightfield(data=terrain.heights[v], nrow=n, ncol=n,
+                                                  hx=terrain.half_size, hy=terrain.half_size))
 
     scene = newton.ModelBuilder()
     scene.rigid_gap = cfg.rigid_gap
@@ -170,6 +173,9 @@ def build_scene(cfg: SimConfig, num_envs: int, device, seed: int) -> Scene:
         ground_cfg = ShapeConfig(mu=mu, restitution=float(params.restitution[w]))
         if terrain.flat:
             scene.add_shape_plane(width=0.0, length=0.0, cfg=ground_cfg, label="ground")
+        elif cfg.terrain.collider == "mesh":
+            scene.add_shape_mesh(-1, mesh=hfields[terrain.env_variant[w]], cfg=ground_cfg,
+                                 label="terrain")
         else:
             scene.add_shape_heightfield(heightfield=hfields[terrain.env_variant[w]],
                                         cfg=ground_cfg, label="terrain")
@@ -184,6 +190,21 @@ def build_scene(cfg: SimConfig, num_envs: int, device, seed: int) -> Scene:
     if not terrain.flat and cfg.contacts == "newton":
         _fix_heightfield_aabbs(model)
     return Scene(model, params, terrain, shape_index, obstacle_shapes, robot_range, box_shape)
+
+
+def terrain_mesh(heights: np.ndarray, half: float) -> newton.Mesh:
+    """A terrain variant's (n, n) height grid [m] as a triangle mesh in env-local coordinates:
+    vertex (r, c) at x = -half + c * cell, y = -half + r * cell (the layout of
+    ``terrain.terrain_height``), two counter-clockwise triangles a cell (normals up)."""
+    n = heights.shape[0]
+    lin = np.linspace(-half, half, n, dtype=np.float32)
+    x, y = np.meshgrid(lin, lin)            # x varies along columns, y along rows
+    verts = np.stack([x, y, heights.astype(np.float32)], axis=-1).reshape(-1, 3)
+    r, c = np.meshgrid(np.arange(n - 1), np.arange(n - 1), indexing="ij")
+    v00 = (r * n + c).ravel()
+    v01, v10, v11 = v00 + 1, v00 + n, v00 + n + 1
+    faces = np.concatenate([np.stack([v00, v01, v11], 1), np.stack([v00, v11, v10], 1)])
+    return newton.Mesh(verts, faces.astype(np.int32).ravel(), compute_inertia=False)
 
 
 def contact_pairs(model: newton.Model, terrain_colliders: str) -> wp.array | None:

@@ -11,10 +11,11 @@ import math
 import numpy as np
 import pytest
 import torch
+import newton
 import warp as wp
 
 import corridorpush as cp
-from corridorpush.config import RandomizationConfig, SimConfig
+from corridorpush.config import RandomizationConfig, SimConfig, TerrainConfig
 
 N = 4
 
@@ -337,3 +338,28 @@ def test_euler_and_implicitfast_integrate_alike():
     assert (e.joint_pos - i.joint_pos).abs().max() < 1e-4
     with pytest.raises(ValueError, match="sim.solver_integrator.*allowed"):
         SimConfig(solver_integrator="rk4").validate()
+
+
+def test_mesh_terrain_collider_matches_the_heightfield():
+    """terrain.collider = 'mesh' (the same grid as triangles): robot and box rest at the heights
+    they rest at on the heightfield (within 2 mm); a bad collider name raises."""
+    rest = {}
+    for collider in ("heightfield", "mesh"):
+        cfg = quiet_cfg()
+        cfg.terrain.kind = "rough"
+        cfg.terrain.collider = collider
+        sim = make(cfg)
+        names = [lbl.split("/")[-1] for lbl in sim.model.shape_label]
+        types = sim.model.shape_type.numpy()[[i for i, n in enumerate(names) if n == "terrain"]]
+        want = newton.GeoType.MESH if collider == "mesh" else newton.GeoType.HFIELD
+        assert len(types) == N and (types == int(want)).all()
+        sim.reset()
+        zero = torch.zeros(N, 12)
+        for _ in range(100):
+            sim.step(zero)
+        rest[collider] = (base_height(sim), sim.state.box_pos[:, 2].clone())
+    for a, b in zip(rest["heightfield"], rest["mesh"]):
+        assert (a - b).abs().max() < 2e-3
+    assert (rest["mesh"][0] > 0.25).all()
+    with pytest.raises(ValueError, match="terrain.collider.*allowed: heightfield, mesh"):
+        TerrainConfig(collider="sdf").validate()
