@@ -284,9 +284,9 @@ class TerrainConfig:
     patch_size: float = 12.0
     """Edge length of each env's terrain patch [m] (must hold the whole task)."""
     resolution: float = 0.4
-    """Heightfield cell size [m]. 0.4 m: Newton's heightfield collision at 0.2 m cost 5.6x as
-    much (11.8 vs 2.1 ms a policy step, 4096 envs, H100; docs/simulation.md), for bumps of at
-    most ``max_roughness`` either way."""
+    """Heightfield cell size [m]. 0.4 m: at 0.2 m the whole step was 2.4x slower (133,756 vs
+    316,324 env-steps/s, 4096 envs, H100; docs/simulation.md), for bumps of at most
+    ``max_roughness`` either way."""
     collider: str = "heightfield"
     """How Newton collides with the terrain: ``heightfield`` (a Newton heightfield per variant)
     or ``mesh`` (the same grid as a triangle mesh, two triangles a cell). Newton meets a sphere
@@ -348,10 +348,11 @@ class SimConfig:
     1.53 s quiet vs 2.12 s printing); the step is valid either way."""
     solver_integrator: str = "euler"
     """MuJoCo integrator, ``euler`` or ``implicitfast`` (Newton's default). Our PD law is explicit
-    torques and the joints have no damping, so the velocity derivative that implicitfast folds into
-    the mass matrix is zero: both integrate alike (1e-6 m apart after 60 random-action policy
-    steps, float rounding; tests/test_sim.py) and ``euler`` skips computing it (CPU, 8 envs: 1.23
-    vs 1.85 s for 150 policy steps)."""
+    torques, so the only velocity-dependent force is the joint damping of robots/go2.xml, which
+    MuJoCo's Euler integrates implicitly as well: both integrate alike (1e-6 m apart after 60
+    random-action policy steps, float rounding; tests/test_sim.py) and ``euler`` skips the
+    velocity derivatives and their factorisation (CPU, 8 envs: 1.23 vs 1.85 s for 150 policy
+    steps; H200, 4096 envs: 327,802 vs 323,191 env-steps/s)."""
     solver_cone: str = "pyramidal"
     """MuJoCo friction cone, ``pyramidal`` or ``elliptic``."""
     solver_impratio: float = 1.0

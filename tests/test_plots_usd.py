@@ -192,3 +192,12 @@ def test_learning_curve_from_progress_csv(tmp_path):
     assert main(["curve", str(tmp_path / "bad.csv")]) == 2
     with pytest.raises(ValueError, match="window"):
         plots.plot_learning_curve(csv_path, tmp_path / "x.png", window=0)
+    # a run that logged falls gets a third curve
+    fall_csv = tmp_path / "fall" / "progress.csv"
+    fall_csv.parent.mkdir()
+    fall_lines = [lines[0] + ",Episode/fall"] + [f"{ln},{0.5}" for ln in lines[1:]]
+    fall_csv.write_text("\n".join(fall_lines) + "\n")
+    with_fall = plots.plot_learning_curve(fall_csv, tmp_path / "fall.png")
+    a = np.asarray(Image.open(png).convert("RGB"), dtype=np.int32)
+    b = np.asarray(Image.open(with_fall).convert("RGB"), dtype=np.int32)
+    assert a.shape == b.shape and np.abs(a - b).sum() > 1000

@@ -319,7 +319,7 @@ def test_terrain_colliders_low_drops_only_high_shapes_against_the_ground():
 
 def test_euler_and_implicitfast_integrate_alike():
     """The default integrator (euler) and Newton's (implicitfast) give the same trajectory up to
-    float rounding: the PD law is explicit and the joints have no damping."""
+    float rounding: the PD law is explicit and Euler integrates the joint damping implicitly."""
     sims = {}
     for integ in ("euler", "implicitfast"):
         cfg = SimConfig(solver_integrator=integ)

@@ -206,8 +206,9 @@ def animate_topdown(sc: Scene, path: str | Path, fps: int = 25, max_frames: int 
 def plot_learning_curve(progress_csv: str | Path, path: str | Path, window: int = 20,
                         title: str = "") -> Path:
     """Success and arrival of the training episodes against training minutes, from a run's
-    ``progress.csv`` (columns ``wall_time``, ``Episode/arrival``, ``Episode/success``), each a
-    ``window``-iteration mean over the iterations in which episodes ended."""
+    ``progress.csv`` (columns ``wall_time``, ``Episode/arrival``, ``Episode/success``; the
+    share that fell too where the run logged ``Episode/fall``), each a ``window``-iteration mean
+    over the iterations in which episodes ended."""
     import csv
 
     if window < 1:
@@ -220,8 +221,11 @@ def plot_learning_curve(progress_csv: str | Path, path: str | Path, window: int 
     num = lambda r, k: float(r[k]) if r.get(k) not in (None, "") else np.nan  # noqa: E731
     minutes = np.array([num(r, "wall_time") for r in rows]) / 60.0
     fig, ax = plt.subplots(figsize=(6, 3.5))
-    for key, label in (("Episode/arrival", "arrival (box at final goal)"),
-                       ("Episode/success", "success (arrival, inside throughout)")):
+    curves = [("Episode/arrival", "arrival (box at final goal)"),
+              ("Episode/success", "success (arrival, inside throughout)")]
+    if any(r.get("Episode/fall") not in (None, "") for r in rows):
+        curves.append(("Episode/fall", "fell (episode ended in a fall)"))
+    for key, label in curves:
         v = np.array([num(r, key) for r in rows]) * 100.0
         ok = np.isfinite(v)
         c = np.convolve(np.where(ok, v, 0.0), np.ones(window), "full")[:len(v)]
