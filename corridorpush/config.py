@@ -367,6 +367,10 @@ class SimConfig:
     touch the ground when the robot stands, stumbles or falls; hips, thighs and the upper head
     cylinder then pass through it). Against the box and obstacles every shape collides either way.
     ``low`` is a speed variant of the bench (fewer heightfield pairs per world)."""
+    reduce_contacts: bool = True
+    """Newton's contact reduction for mesh and heightfield triangles (a hashtable that keeps a
+    few contacts per shape pair); ``False`` hands every triangle contact to the solver (more
+    rows, no reduction kernels). A speed variant of the bench."""
     nconmax: int = 64
     njmax: int = 160
     env_spacing: float = 0.0

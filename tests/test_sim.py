@@ -363,3 +363,20 @@ def test_mesh_terrain_collider_matches_the_heightfield():
     assert (rest["mesh"][0] > 0.25).all()
     with pytest.raises(ValueError, match="terrain.collider.*allowed: heightfield, mesh"):
         TerrainConfig(collider="sdf").validate()
+
+
+def test_unreduced_triangle_contacts_rest_alike_with_more_contacts():
+    """sim.reduce_contacts = False: every heightfield-triangle contact reaches the solver (more
+    contacts a world), the robot rests at the same height."""
+    rest = {}
+    for reduce in (True, False):
+        cfg = quiet_cfg(reduce_contacts=reduce)
+        cfg.terrain.kind = "rough"
+        sim = make(cfg)
+        sim.reset()
+        zero = torch.zeros(N, 12)
+        for _ in range(100):
+            sim.step(zero)
+        rest[reduce] = (base_height(sim), int(sim.contacts.rigid_contact_count.numpy()[0]))
+    assert (rest[True][0] - rest[False][0]).abs().max() < 2e-3
+    assert rest[False][1] > 2 * rest[True][1]
