@@ -142,6 +142,17 @@ def time_split(sim, steps: int) -> dict:
     return out
 
 
+def parse_variants(specs: list[str]) -> list[tuple[str, list[str]]]:
+    """``NAME:KEY=VALUE[,KEY=VALUE]`` specs -> [(name, overrides)], the defaults first."""
+    variants = [("default", [])]
+    for spec in specs:
+        name, _, kv = spec.partition(":")
+        if not name or not kv:
+            raise SystemExit(f"--variant {spec!r}: expected NAME:KEY=VALUE[,KEY=VALUE]")
+        variants.append((name, kv.split(",")))
+    return variants
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--device", default="cuda:0" if wp.is_cuda_available() else "cpu")
@@ -161,12 +172,7 @@ def main(argv=None) -> int:
     import corridorpush as cp
     from corridorpush.config import apply_overrides
 
-    variants = [("default", [])]
-    for spec in args.variant:
-        name, _, kv = spec.partition(":")
-        if not name or not kv:
-            raise SystemExit(f"--variant {spec!r}: expected NAME:KEY=VALUE[,KEY=VALUE]")
-        variants.append((name, kv.split(",")))
+    variants = parse_variants(args.variant)
     rows, failed = [], False
     for (vname, overrides), n in ((v, n) for v in variants for n in args.envs):
         cfg = cp.SimConfig()

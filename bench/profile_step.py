@@ -126,12 +126,10 @@ def main(argv=None) -> int:
     import corridorpush as cp
     from corridorpush.config import apply_overrides
 
-    variants = [("default", [])]
-    for spec in args.variant:
-        vname, _, kv = spec.partition(":")
-        if not vname or not kv:
-            raise SystemExit(f"--variant {spec!r}: expected NAME:KEY=VALUE[,KEY=VALUE]")
-        variants.append((vname, kv.split(",")))
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from env_steps import parse_variants
+
+    variants = parse_variants(args.variant)
     dev = wp.get_device(args.device)
     lines = [f"# Kernel profile, {dev.name if dev.is_cuda else 'cpu'} ({args.device}), terrain "
              f"{args.terrain}, {args.steps} policy steps, zero actions after 50 settling steps", ""]
