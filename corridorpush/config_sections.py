@@ -201,7 +201,8 @@ class CorridorConfig:
     direction within ``goal_angle`` of the robot->box line. At every command resampling (reset, and
     whenever the box reaches the current local goal within ``goal_tolerance``) a sub-goal
     p_s = p_obj + alpha (p_goal - p_obj), alpha ~ U[0.5 - zeta, 1] is drawn and the corridor is the
-    box of the robot, box and sub-goal projections on d = unit(p_goal - p_obj) and d_perp, grown by
+    box of the robot, box and sub-goal projections on d = unit(p_goal - p_obj) and d_perp (or, for
+    ``random_axis_fraction`` of them, on a frame turned by a uniform angle), grown by
     m ~ U[margin]. Observations and navigation rewards see the **sub-goal** (the local goal) while
     its corridor lasts, exactly as a planner's corridor sequence is fed at evaluation.
     """
@@ -218,7 +219,17 @@ class CorridorConfig:
     box_distance: tuple[float, float] = (0.6, 1.6)     # [m] robot->box at spawn
     box_bearing: float = math.pi                        # half-angle [rad] about the robot heading
     goal_distance: tuple[float, float] = (1.0, 4.0)    # [m] box->goal (section IV-A.2)
-    goal_angle: float = math.pi / 2                     # half-angle [rad] about robot->box line
+    goal_angle: float = math.pi
+    """Half-angle [rad] of the box->goal direction about the robot->box line. pi (any
+    direction) is what Table XI draws; session 1-3 training used pi / 2, and iteration 863
+    arrived in 78 % of such tasks but 50 % with any direction (CPU, 32 envs, no pushes)."""
+    random_axis_fraction: float = 0.5
+    """Share of training corridors whose frame is turned by a uniform angle about the box
+    instead of following the push direction d (section III-B aligns them with d): the bounding
+    box of robot, box and sub-goal in that frame, grown by the margin. Table XI's corridors are
+    randomly oriented; on a Table XI cell (Size 0.4, Level 1, 32 trials, CPU) iteration 863,
+    trained on aligned corridors only, arrived in 3 % of the trials as drawn and in 47 % with each
+    corridor turned onto the box->goal line. 0 = the paper's training corridors."""
     goal_tolerance: float = 0.25
     """Box within this planar distance of the local goal counts as reached [m]."""
     resample_on_reach: bool = True
@@ -245,6 +256,7 @@ class CorridorConfig:
         _check_value("corridor.goal_tolerance", self.goal_tolerance, 0.0, 5.0, lo_open=True)
         _check_value("corridor.curriculum_momentum", self.curriculum_momentum, 0.0, 1.0)
         _check_value("corridor.corner_fraction", self.corner_fraction, 0.0, 1.0)
+        _check_value("corridor.random_axis_fraction", self.random_axis_fraction, 0.0, 1.0)
 
 
 @dataclass

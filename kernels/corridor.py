@@ -196,7 +196,20 @@ def compute_goal_reached(
 
 # ------------------------------------------------------------ training corridor and sequences
 @wp.func
-def store_training_corridor(env: int, u_alpha: float, u_margin: float, goal_tolerance: float,
+def corridor_axis(d: wp.vec2, u_mix: float, u_angle: float, random_fraction: float) -> wp.vec2:
+    """The corridor's frame axis: the push direction d, or (if u_mix < random_fraction) d turned
+    by the angle 2 pi u_angle - pi (uniforms in [0, 1))."""
+    if u_mix >= random_fraction:
+        return d
+    a = 2.0 * wp.pi * u_angle - wp.pi
+    c = wp.cos(a)
+    s = wp.sin(a)
+    return wp.vec2(c * d[0] - s * d[1], s * d[0] + c * d[1])
+
+
+@wp.func
+def store_training_corridor(env: int, u_alpha: float, u_margin: float, u_mix: float,
+                            u_angle: float, random_axis_fraction: float, goal_tolerance: float,
                             p_r: wp.vec2,
                             p_obj: wp.vec2, p_goal: wp.vec2, zeta: float, margin_lo: float,
                             margin_hi: float, corridor_out: wp.array2d(dtype=wp.vec2),
@@ -204,7 +217,8 @@ def store_training_corridor(env: int, u_alpha: float, u_margin: float, goal_tole
                             seq_vertices_out: wp.array3d(dtype=wp.vec2),
                             seq_goals_out: wp.array2d(dtype=wp.vec2)) -> int:
     """alpha and m from the uniforms u_alpha, u_margin in [0, 1); build the corridor of
-    (p_r, p_obj, p_s) and write it as the active corridor and as sequence slot 0 with its sub-goal.
+    (p_r, p_obj, p_s) in the frame of corridor_axis (u_mix, u_angle: uniforms) and write it as the
+    active corridor and as sequence slot 0 with its sub-goal.
     A box already within goal_tolerance of the final goal gets p_s = p_goal (alpha = 1: the final
     goal is the local goal). Returns 0 (the sequence index)."""
     alpha = task_sampling.alpha_from_uniform(u_alpha, zeta)
@@ -212,7 +226,7 @@ def store_training_corridor(env: int, u_alpha: float, u_margin: float, goal_tole
     p_s = subgoal(p_obj, p_goal, alpha)
     if wp.length(p_goal - p_obj) <= goal_tolerance:
         p_s = p_goal
-    d = push_direction(p_r, p_obj, p_goal)
+    d = corridor_axis(push_direction(p_r, p_obj, p_goal), u_mix, u_angle, random_axis_fraction)
     b = corridor_bounds(p_r, p_obj, p_s, d, m)
     for i in range(4):
         v = corridor_vertex(p_obj, d, b, i)
@@ -287,6 +301,7 @@ def reset_corridor(
     seed: int,
     goal_tolerance: float,
     corner_fraction: float,
+    random_axis_fraction: float,
     # Data in:
     rng_counter: wp.array(dtype=int),
     env_mask: wp.array(dtype=int),
@@ -332,10 +347,12 @@ def reset_corridor(
                                              xy(box_pos[env]), final_goal, corridor_out,
                                              local_goal_out, seq_vertices_out, seq_goals_out)
         return
+    u_mix = wp.randf(state)
+    u_angle = wp.randf(state)
     seq_index_out[env] = store_training_corridor(
-        env, u_alpha, u_margin, goal_tolerance, xy(base_pos[env]), xy(box_pos[env]),
-        final_goal[env], zeta[0], margin_range[0], margin_range[1], corridor_out, local_goal_out,
-        seq_vertices_out, seq_goals_out)
+        env, u_alpha, u_margin, u_mix, u_angle, random_axis_fraction, goal_tolerance,
+        xy(base_pos[env]), xy(box_pos[env]), final_goal[env], zeta[0], margin_range[0],
+        margin_range[1], corridor_out, local_goal_out, seq_vertices_out, seq_goals_out)
     seq_len_out[env] = 1
 
 
@@ -345,6 +362,7 @@ def resample_corridor(
     seed: int,
     goal_tolerance: float,
     resample_on_reach: int,
+    random_axis_fraction: float,
     # Data in:
     rng_counter: wp.array(dtype=int),
     goal_reached: wp.array(dtype=int),
@@ -386,10 +404,12 @@ def resample_corridor(
     state = task_sampling.rng_state(seed, env, rng_counter[0])
     u_alpha = wp.randf(state)
     u_margin = wp.randf(state)
+    u_mix = wp.randf(state)
+    u_angle = wp.randf(state)
     seq_index_out[env] = store_training_corridor(
-        env, u_alpha, u_margin, goal_tolerance, xy(base_pos[env]), xy(box_pos[env]),
-        final_goal[env], zeta[0], margin_range[0], margin_range[1], corridor_out, local_goal_out,
-        seq_vertices_out, seq_goals_out)
+        env, u_alpha, u_margin, u_mix, u_angle, random_axis_fraction, goal_tolerance,
+        xy(base_pos[env]), xy(box_pos[env]), final_goal[env], zeta[0], margin_range[0],
+        margin_range[1], corridor_out, local_goal_out, seq_vertices_out, seq_goals_out)
 
 
 # ------------------------------------------------------------------------------------- launches
@@ -413,7 +433,8 @@ def launch_reset_corridor(cfg: CorridorConfig, seed: int, sim, task, env_mask: w
     """First corridor of the episode for the envs of env_mask ((N,) int32, 1 = reset)."""
     wp.launch(reset_corridor, dim=task.corridor.shape[0],
               inputs=[task_sampling.salted_seed(seed, task_sampling.SALT_RESET_CORRIDOR),
-                      float(cfg.goal_tolerance), float(cfg.corner_fraction), sim.rng_counter,
+                      float(cfg.goal_tolerance), float(cfg.corner_fraction),
+                      float(cfg.random_axis_fraction), sim.rng_counter,
                       env_mask, task.external, sim.base_pos, sim.box_pos, sim.box_size,
                       task.zeta, task.margin_range],
               outputs=[task.final_goal, task.seq_vertices, task.seq_goals, task.seq_len,
@@ -426,7 +447,7 @@ def launch_resample_corridor(cfg: CorridorConfig, seed: int, sim, task) -> None:
     wp.launch(resample_corridor, dim=task.corridor.shape[0],
               inputs=[task_sampling.salted_seed(seed, task_sampling.SALT_RESAMPLE_CORRIDOR),
                       float(cfg.goal_tolerance), int(bool(cfg.resample_on_reach)),
-                      sim.rng_counter, task.goal_reached, task.done, task.external, task.seq_len,
+                      float(cfg.random_axis_fraction), sim.rng_counter, task.goal_reached, task.done, task.external, task.seq_len,
                       sim.base_pos, sim.box_pos, task.final_goal, task.zeta, task.margin_range],
               outputs=[task.seq_vertices, task.seq_goals, task.seq_index, task.corridor,
                        task.local_goal],

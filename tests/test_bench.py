@@ -58,3 +58,21 @@ def test_profile_step_cpu(tmp_path):
     assert mod.stage_of("solve_init_jaref") == "solver/other"
     with pytest.raises(SystemExit, match="--steps 0"):
         mod.main(["--device", "cpu", "--steps", "0"])
+
+
+def test_protocol_probe_cpu(tmp_path):
+    """bench/protocol_probe.py: one Table XI cell per protocol variant with the shipped policy
+    (2 trials, 1 s episodes on CPU); bad input stops with the parameter named."""
+    spec = importlib.util.spec_from_file_location("protocol_probe",
+                                                  ROOT / "bench" / "protocol_probe.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main(["--trials", "2", "--variants", "paper", "axis", "--episode-s", "1",
+                     "--out", str(tmp_path)]) == 0
+    rows = json.loads((tmp_path / "probe.json").read_text())
+    assert [r["variant"] for r in rows] == ["paper", "axis"]
+    assert rows[1]["protocol"] == {"corridor_axis": "push"}
+    assert all(0.0 <= r["fall_rate"] <= 100.0 for r in rows)
+    assert "| axis |" in (tmp_path / "probe.md").read_text()
+    with pytest.raises(SystemExit, match="--goal-bearing"):
+        mod.main(["--goal-bearing", "0"])

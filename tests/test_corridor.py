@@ -350,7 +350,7 @@ def test_reset_corridor_training_matches_numpy():
     sim, task, robot, box, goal = training_setup(n)
     mask = np.ones(n, np.int32)
     mask[5] = 0
-    cfg = CorridorConfig(goal_tolerance=0.05)
+    cfg = CorridorConfig(goal_tolerance=0.05, random_axis_fraction=0.0)  # the paper's frames
     corridor.launch_reset_corridor(cfg, 7, sim, task, wp.array(mask, dtype=int, device=DEV))
     alphas = []
     for i in range(n):
@@ -378,13 +378,45 @@ def test_reset_corridor_training_matches_numpy():
     assert not np.allclose(task.corridor.numpy()[0], first[0])
 
 
+@pytest.mark.parametrize("fraction", [1.0, 0.5])
+def test_reset_corridor_random_axis(fraction):
+    """random_axis_fraction of the training corridors are turned about the box by a uniform
+    angle: still rectangles holding robot, box and sub-goal with one margin m on every side;
+    the others follow the push direction d exactly."""
+    n = 256
+    sim, task, robot, box, goal = training_setup(n, seed=3)
+    cfg = CorridorConfig(goal_tolerance=0.05, random_axis_fraction=fraction)
+    corridor.launch_reset_corridor(cfg, 11, sim, task, wp.array(np.ones(n, np.int32), dtype=int,
+                                                                device=DEV))
+    angles = []
+    for i in range(n):
+        alpha, m, lg, c = recover_alpha_margin(task, robot, box, goal, i)
+        np.testing.assert_allclose(m, m[0], atol=TOL)   # the margin on all four sides
+        assert 0.2 - TOL <= m[0] <= 0.6 + TOL
+        e = np.roll(c, -1, axis=0) - c
+        np.testing.assert_allclose((e * np.roll(e, -1, axis=0)).sum(1), 0.0, atol=1e-4)  # right angles
+        assert (e[:, 0] * np.roll(e, -1, axis=0)[:, 1] - e[:, 1] * np.roll(e, -1, axis=0)[:, 0] > 0).all()  # CCW
+        axis = e[0] / np.linalg.norm(e[0])
+        d = np_push_direction(robot[i], box[i], goal[i])
+        angles.append(math.atan2(d[0] * axis[1] - d[1] * axis[0], float(d @ axis)))
+        if abs(angles[-1]) < 1e-4:
+            np.testing.assert_allclose(c, np_corridor(robot[i], box[i], lg, d, m[0]), atol=TOL)
+    turned = np.abs(np.array(angles)) > 1e-3
+    assert abs(turned.mean() - fraction) < 0.1
+    # the turned frames cover every direction (uniform angle): each quadrant gets some
+    q = np.floor((np.array(angles)[turned] + math.pi) / (math.pi / 2))
+    assert len(set(q.astype(int).tolist())) == 4
+    with pytest.raises(ValueError, match="corridor.random_axis_fraction"):
+        CorridorConfig(random_axis_fraction=1.5).validate()
+
+
 def test_reset_box_near_final_goal_uses_final_goal():
     # box (1,0), final goal (1.1, 0): 0.1 m <= tolerance 0.25 -> local goal = final goal exactly
     sim, task = arrays(1)
     set_points(sim, task, np.zeros((1, 4, 2)), [[0, 0]], [[1, 0]], [[0, 0]])
     task.final_goal.assign(np.array([[1.1, 0]], np.float32))
     task.margin_range.assign(np.array([0.5, 0.5], np.float32))
-    corridor.launch_reset_corridor(CorridorConfig(), 0, sim, task,
+    corridor.launch_reset_corridor(CorridorConfig(random_axis_fraction=0.0), 0, sim, task,
                                    wp.array([1], dtype=int, device=DEV))
     np.testing.assert_array_equal(task.local_goal.numpy()[0], task.final_goal.numpy()[0])
     # d = (1,0); u = (-1, 0, 0.1), v = 0; m = 0.5: u in [-1.5, 0.6], v in [-0.5, 0.5] about (1,0)

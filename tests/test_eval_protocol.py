@@ -199,3 +199,38 @@ def test_checkpoint_model_uses_its_config(tmp_path, monkeypatch):
     assert cfg["obs"]["corridor_obs"] is False and cfg["terrain"]["kind"] == "mixed"
     assert cfg["rand"]["push_velocity"] == [0.0, 0.0]
     assert "| Success (%) | 0.3 | 0.0 (19.0) |" in (out / "table.md").read_text()
+
+
+def test_protocol_knobs_change_one_thing_at_a_time():
+    """goal_bearing and corridor_axis (bench/protocol_probe.py) keep every other draw: robot,
+    box and yaw are the same; goal_bearing bounds the box->goal direction about robot->box;
+    corridor_axis='push' turns C0 onto the box->goal line; the defaults are the paper's."""
+    import math
+
+    base = protocol.make_trials((0.4,), (1,), 64, seed=5, inside_fraction={1: 1.0})
+    again = protocol.make_trials((0.4,), (1,), 64, seed=5, inside_fraction={1: 1.0},
+                                 goal_bearing=math.pi, corridor_axis="random")
+    np.testing.assert_array_equal(base.corridors, again.corridors)
+    near = protocol.make_trials((0.4,), (1,), 64, seed=5, inside_fraction={1: 1.0},
+                                goal_bearing=math.pi / 4)
+    push = protocol.make_trials((0.4,), (1,), 64, seed=5, inside_fraction={1: 1.0},
+                                corridor_axis="push")
+    for ts in (near, push):
+        np.testing.assert_allclose(ts.robot_pose[:, 2], base.robot_pose[:, 2])
+    rel = lambda ts: ts.box_pos - ts.robot_pose[:, :2]  # noqa: E731
+    np.testing.assert_allclose(rel(near), rel(base), atol=1e-9)
+    a = rel(near)
+    g = near.goal - near.box_pos
+    ang = np.arctan2(a[:, 0] * g[:, 1] - a[:, 1] * g[:, 0], (a * g).sum(1))
+    assert np.abs(ang).max() <= math.pi / 4 + 1e-9
+    assert np.abs(np.arctan2(*(base.goal - base.box_pos).T[::-1]) -
+                  np.arctan2(*a.T[::-1])).max() > math.pi / 2   # the paper's: any direction
+    e0 = push.corridors[:, 0, 1] - push.corridors[:, 0, 0]        # C0's first edge = its axis
+    d = push.goal - push.box_pos
+    cross = e0[:, 0] * d[:, 1] - e0[:, 1] * d[:, 0]
+    np.testing.assert_allclose(cross / (np.linalg.norm(e0, axis=1) * np.linalg.norm(d, axis=1)),
+                               0.0, atol=1e-6)
+    with pytest.raises(ValueError, match="corridor_axis"):
+        protocol.make_trials((0.4,), (1,), 4, corridor_axis="diagonal")
+    with pytest.raises(ValueError, match="goal_bearing"):
+        protocol.make_trials((0.4,), (1,), 4, goal_bearing=4.0)

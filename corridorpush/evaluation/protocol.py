@@ -94,15 +94,21 @@ def nearest_inside(corridor_ext, axis, p, inset: float) -> np.ndarray:
 
 def _one_trial(rng: np.random.Generator, size: float, inside: bool, box_distance: float,
                box_bearing: float, goal_distance, extent, box_half: float, stance: float,
-               max_tries: int = 1000):
+               max_tries: int = 1000, goal_bearing: float = math.pi,
+               corridor_axis: str = "random"):
     yaw = rng.uniform(-math.pi, math.pi)
     bearing = yaw + rng.uniform(-box_bearing, box_bearing)
     robot = np.zeros(2)
     box = robot + box_distance * np.array([math.cos(bearing), math.sin(bearing)])
     for _ in range(max_tries):
+        # the same draws whatever the options, so that they change one thing at a time
         phi = rng.uniform(-math.pi, math.pi)
+        if goal_bearing < math.pi:
+            phi = bearing + phi * goal_bearing / math.pi
         goal = box + rng.uniform(*goal_distance) * np.array([math.cos(phi), math.sin(phi)])
         theta = rng.uniform(0.0, math.pi)
+        if corridor_axis == "push":
+            theta = math.atan2(goal[1] - box[1], goal[0] - box[0])
         axis = np.array([math.cos(theta), math.sin(theta)])
         pts = np.stack([robot, box, goal] if inside else [robot, box])
         lo_a, hi_a, lo_b, hi_b = frame_extents(pts, axis)
@@ -124,9 +130,16 @@ def _one_trial(rng: np.random.Generator, size: float, inside: bool, box_distance
 def make_trials(sizes=PAPER_SIZES, levels=(1, 2), trials: int = 216, seed: int = 0, *,
                 box_distance: float = 1.5, box_bearing: float = math.pi,
                 goal_distance=(1.0, 4.0), extent=(0.0, 0.5), box_half: float = 0.3,
-                stance_distance: float = 0.6, inside_fraction: dict | None = None) -> TrialSet:
+                stance_distance: float = 0.6, inside_fraction: dict | None = None,
+                goal_bearing: float = math.pi, corridor_axis: str = "random") -> TrialSet:
     """Trials for every (size, level) cell, ``trials`` each, cell order size-major then level.
-    Seeded: the same arguments give the same arrays. Lengths in metres."""
+    Seeded: the same arguments give the same arrays. Lengths in metres.
+
+    Two knobs leave the paper's protocol to probe a policy (``bench/protocol_probe.py``), with
+    the same random draws: ``goal_bearing`` [rad], the half-angle of the box->goal direction about
+    the robot->box line (pi: any direction, the paper's); ``corridor_axis``: ``random`` (C0's
+    orientation ~ U[0, pi), the paper's) or ``push`` (C0 turned onto the box->goal line, as the
+    training corridors of section III-B are)."""
     sizes = [_check("sizes[]", s, 0.0, 5.0) for s in sizes]
     frac = dict(LEVEL_INSIDE_FRACTION if inside_fraction is None else inside_fraction)
     for lv in levels:
@@ -145,6 +158,9 @@ def make_trials(sizes=PAPER_SIZES, levels=(1, 2), trials: int = 216, seed: int =
     _check("extent[1]", extent[1], extent[0], 10.0)
     _check("box_half", box_half, 0.0, 2.0)
     _check("stance_distance", stance_distance, 0.0, 5.0)
+    _check("goal_bearing", goal_bearing, 0.0, math.pi)
+    if corridor_axis not in ("random", "push"):
+        raise ValueError(f"corridor_axis = {corridor_axis!r}; allowed: random, push")
 
     rng = np.random.default_rng(int(seed))
     rows = []
@@ -155,7 +171,8 @@ def make_trials(sizes=PAPER_SIZES, levels=(1, 2), trials: int = 216, seed: int =
             for k in range(int(trials)):
                 yaw, robot, box, goal, cs, gs, sl = _one_trial(
                     rng, s, bool(inside[k]), box_distance, box_bearing, goal_distance, extent,
-                    box_half, stance_distance)
+                    box_half, stance_distance, goal_bearing=goal_bearing,
+                    corridor_axis=corridor_axis)
                 # centre the task on the env origin (terrain patch centre)
                 pts = np.stack([robot, box, goal])
                 shift = -0.5 * (pts.min(axis=0) + pts.max(axis=0))
