@@ -76,3 +76,20 @@ def test_protocol_probe_cpu(tmp_path):
     assert "| axis |" in (tmp_path / "probe.md").read_text()
     with pytest.raises(SystemExit, match="--goal-bearing"):
         mod.main(["--goal-bearing", "0"])
+
+
+def test_task_probe_cpu(tmp_path):
+    """bench/task_probe.py: the shipped policy on straight and L-shaped training tasks (2 envs,
+    1 s); the counts are bounded by the env count; bad input names the parameter."""
+    spec = importlib.util.spec_from_file_location("task_probe", ROOT / "bench" / "task_probe.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main(["--envs", "2", "--episode-s", "1", "--out", str(tmp_path)]) == 0
+    rows = json.loads((tmp_path / "task_probe.json").read_text())["rows"]
+    assert [r["corner_fraction"] for r in rows] == [0.0, 1.0]
+    assert all(0 <= r[k] <= 2 for r in rows for k in ("final_goal", "turned", "fell"))
+    assert rows[0]["turned"] == 0   # straight tasks have one corridor: nothing to turn
+    with pytest.raises(SystemExit, match="--envs"):
+        mod.main(["--envs", "0"])
+    with pytest.raises(ValueError, match="corridor.corner_fraction"):
+        mod.main(["--envs", "1", "--corner-fraction", "2", "--episode-s", "0.1"])

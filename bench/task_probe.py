@@ -1,0 +1,97 @@
+"""A policy on the training tasks themselves: one episode per env, no pushes or disturbance
+forces, curriculum at its last level. Beside the Table XI probe (bench/protocol_probe.py) this
+tells whether a policy fails the task or fails on what Table XI changes.
+
+    python bench/task_probe.py --checkpoint runs/full --envs 32 --corner-fraction 0 1
+
+For each setting: how many envs brought the box to the final goal, how many turned the corner of
+an L-shaped task (corner_fraction > 0: the box reached the first corridor's local goal and the
+second corridor became active), how many fell, and when they turned. ``--goal-angle`` and
+``--random-axis-fraction`` set the training-task sampling (default: the checkpoint's).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import sys
+
+
+def probe(policy, cfg, envs: int, seed: int, episode_s: float | None) -> dict:
+    import numpy as np
+    import torch
+
+    import corridorpush as cp
+
+    sim = cp.Sim(cfg, num_envs=envs, device="cpu", seed=seed)
+    obs = sim.reset()
+    t = sim.task.arrays
+    alive = np.ones(envs, bool)
+    final, fell = np.zeros(envs, bool), np.zeros(envs, bool)
+    turn_step = np.full(envs, -1)
+    steps = cfg.max_episode_steps if episode_s is None else int(round(episode_s / cfg.policy_dt))
+    with torch.no_grad():
+        for k in range(steps):
+            out = sim.step(policy(obs.actor))
+            obs = out.obs
+            done = out.done.numpy().astype(bool)
+            turned = alive & ~done & (t.seq_index.numpy() >= 1) & (turn_step < 0)
+            turn_step[turned] = k
+            final |= alive & (t.final_reached.numpy() > 0)
+            fell |= alive & done & (t.terminated.numpy() > 0)
+            alive &= ~done
+    return {"envs": envs, "final_goal": int(final.sum()), "turned": int((turn_step >= 0).sum()),
+            "fell": int(fell.sum()),
+            "turn_time_s": sorted(round(float(s) * cfg.policy_dt, 2) for s in turn_step if s >= 0)}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--checkpoint", default=None, help="model_*.pt (default: the shipped policy)")
+    p.add_argument("--envs", type=int, default=32)
+    p.add_argument("--corner-fraction", type=float, nargs="+", default=[0.0, 1.0])
+    p.add_argument("--goal-angle", type=float, default=None)
+    p.add_argument("--random-axis-fraction", type=float, default=None)
+    p.add_argument("--seed", type=int, default=7)
+    p.add_argument("--episode-s", type=float, default=None)
+    p.add_argument("--out", default=None)
+    args = p.parse_args(argv)
+    if args.envs < 1:
+        raise SystemExit(f"--envs {args.envs}: allowed range [1, inf)")
+    import warp as wp
+    wp.config.quiet = True
+    from pathlib import Path
+
+    import corridorpush
+    from corridorpush.config import SimConfig
+    from corridorpush.learn.checkpoint import load_policy, read_checkpoint
+
+    ck = args.checkpoint or str(Path(corridorpush.__file__).parent / "policies" / "full.pt")
+    saved = read_checkpoint(ck)["configs"].get("sim")
+    policy = load_policy(ck)
+    rows = []
+    for frac in args.corner_fraction:
+        cfg = SimConfig.from_dict(saved) if saved else SimConfig()
+        cor = {"corner_fraction": frac, "curriculum": False}
+        if args.goal_angle is not None:
+            cor["goal_angle"] = args.goal_angle
+        if args.random_axis_fraction is not None:
+            cor["random_axis_fraction"] = args.random_axis_fraction
+        cfg.corridor = dataclasses.replace(cfg.corridor, **cor)
+        cfg.rand = dataclasses.replace(cfg.rand, push_velocity=(0.0, 0.0),
+                                       disturbance_force=(0.0, 0.0))
+        cfg.validate()
+        rows.append({"corner_fraction": frac, **probe(policy, cfg, args.envs, args.seed,
+                                                      args.episode_s)})
+        print(json.dumps(rows[-1]), flush=True)
+    if args.out:
+        os.makedirs(args.out, exist_ok=True)
+        with open(os.path.join(args.out, "task_probe.json"), "w") as f:
+            json.dump({"checkpoint": ck, "seed": args.seed, "rows": rows}, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
