@@ -56,6 +56,8 @@ def main(argv=None) -> int:
     p.add_argument("--random-axis-fraction", type=float, default=None)
     p.add_argument("--seed", type=int, default=7)
     p.add_argument("--episode-s", type=float, default=None)
+    p.add_argument("--override", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="SimConfig overrides, e.g. solver_iterations=10")
     p.add_argument("--out", default=None)
     args = p.parse_args(argv)
     if args.envs < 1:
@@ -65,7 +67,7 @@ def main(argv=None) -> int:
     from pathlib import Path
 
     import corridorpush
-    from corridorpush.config import SimConfig
+    from corridorpush.config import SimConfig, apply_overrides
     from corridorpush.learn.checkpoint import load_policy, read_checkpoint
 
     ck = args.checkpoint or str(Path(corridorpush.__file__).parent / "policies" / "full.pt")
@@ -74,6 +76,7 @@ def main(argv=None) -> int:
     rows = []
     for frac in args.corner_fraction:
         cfg = SimConfig.from_dict(saved) if saved else SimConfig()
+        apply_overrides(cfg, args.override)
         cor = {"corner_fraction": frac, "curriculum": False}
         if args.goal_angle is not None:
             cor["goal_angle"] = args.goal_angle
