@@ -18,7 +18,8 @@
 #   RUN_NAME=x        train into /tmp/runs/x instead (e.g. a variant seeded with
 #                     RESUME_FROM=/tmp/runs/full/model_latest.pt)
 #   EVAL="full noc"   Table XI for these runs (216 trials per cell), PLAY=1 the missions (Full)
-#   PACK_CACHE=1      bring Warp's kernel cache back in parts (carry them as .warpcache_a/b next time)
+#   PACK_CACHE=1      bring Warp's kernel cache back in parts (carry them as .warpcache_a, ... next time,
+#                     in staging calls that run bench/stage_carry.sh)
 #   ENVS=4096 TERRAIN=mixed DEV=cuda:0 (BENVS, VENVS: the benchmarks' env counts; DEV=cpu and
 #   a few envs make a dry run on a CPU)
 #

@@ -28,6 +28,9 @@ import time
 import torch
 import warp as wp
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from env_steps import parse_variants, sanity  # noqa: E402  (the bench's settle-and-check)
+
 _HASH = re.compile(r"_[0-9a-f]{6,}$")
 
 
@@ -58,9 +61,6 @@ def kernel_table(results, steps: int) -> list[dict]:
 
 
 def profile(sim, steps: int) -> dict:
-    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-    from env_steps import sanity   # the bench's settle-and-check
-
     check = sanity(sim)
     act = torch.zeros(sim.num_envs, 12, device=sim.device)
     wp.to_torch(sim.arrays.actions).copy_(act)
@@ -125,9 +125,6 @@ def main(argv=None) -> int:
     wp.config.quiet = True
     import corridorpush as cp
     from corridorpush.config import apply_overrides
-
-    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-    from env_steps import parse_variants
 
     variants = parse_variants(args.variant)
     dev = wp.get_device(args.device)

@@ -47,12 +47,9 @@ def main(argv=None) -> int:
     wp.config.quiet = True
     from corridorpush.evaluation import harness
 
-    ck = args.checkpoint
-    if ck is None:
-        from pathlib import Path
+    from corridorpush.learn.checkpoint import pretrained_path
 
-        import corridorpush
-        ck = str(Path(corridorpush.__file__).parent / "policies" / "full.pt")
+    ck = args.checkpoint or str(pretrained_path("full"))
     policy = harness.checkpoint_policy(ck, args.device)
     cfg = harness.checkpoint_config(ck) or harness.eval_config()
     rows = []

@@ -64,18 +64,17 @@ def main(argv=None) -> int:
         raise SystemExit(f"--envs {args.envs}: allowed range [1, inf)")
     import warp as wp
     wp.config.quiet = True
-    from pathlib import Path
-
-    import corridorpush
     from corridorpush.config import SimConfig, apply_overrides
-    from corridorpush.learn.checkpoint import load_policy, read_checkpoint
+    from corridorpush.evaluation import harness
+    from corridorpush.learn.checkpoint import pretrained_path
 
-    ck = args.checkpoint or str(Path(corridorpush.__file__).parent / "policies" / "full.pt")
-    saved = read_checkpoint(ck)["configs"].get("sim")
-    policy = load_policy(ck)
+    ck = args.checkpoint or str(pretrained_path("full"))
+    saved = harness.checkpoint_config(ck) or SimConfig()
+    policy = harness.checkpoint_policy(ck)
     rows = []
     for frac in args.corner_fraction:
-        cfg = SimConfig.from_dict(saved) if saved else SimConfig()
+        # pushes and disturbance forces off, the checkpoint's terrain (the evaluation config)
+        cfg = harness.eval_config(saved, terrain=saved.terrain.kind)
         apply_overrides(cfg, args.override)
         cor = {"corner_fraction": frac, "curriculum": False}
         if args.goal_angle is not None:
@@ -83,8 +82,6 @@ def main(argv=None) -> int:
         if args.random_axis_fraction is not None:
             cor["random_axis_fraction"] = args.random_axis_fraction
         cfg.corridor = dataclasses.replace(cfg.corridor, **cor)
-        cfg.rand = dataclasses.replace(cfg.rand, push_velocity=(0.0, 0.0),
-                                       disturbance_force=(0.0, 0.0))
         cfg.validate()
         rows.append({"corner_fraction": frac, **probe(policy, cfg, args.envs, args.seed,
                                                       args.episode_s)})

@@ -117,15 +117,15 @@ def build_scene(cfg: SimConfig, num_envs: int, device, seed: int) -> Scene:
     rb = _robot_builder(cfg)
     ShapeConfig = newton.ModelBuilder.ShapeConfig
 
-    # one heightfield object per variant, shared by the worlds that use it
-    hfields = []
+    # one heightfield (or mesh) object per variant, shared by the worlds that use it
+    grounds = []
     if not terrain.flat:
         n = terrain.resolution
         for v in range(terrain.heights.shape[0]):
             if cfg.terrain.collider == "mesh":
-                hfields.append(terrain_mesh(terrain.heights[v], terrain.half_size))
+                grounds.append(terrain_mesh(terrain.heights[v], terrain.half_size))
             else:
-                hfields.append(newton.Heightfield(data=terrain.heights[v], nrow=n, ncol=n,
+                grounds.append(newton.Heightfield(data=terrain.heights[v], nrow=n, ncol=n,
                                                   hx=terrain.half_size, hy=terrain.half_size))
 
     scene = newton.ModelBuilder()
@@ -174,10 +174,10 @@ def build_scene(cfg: SimConfig, num_envs: int, device, seed: int) -> Scene:
         if terrain.flat:
             scene.add_shape_plane(width=0.0, length=0.0, cfg=ground_cfg, label="ground")
         elif cfg.terrain.collider == "mesh":
-            scene.add_shape_mesh(-1, mesh=hfields[terrain.env_variant[w]], cfg=ground_cfg,
+            scene.add_shape_mesh(-1, mesh=grounds[terrain.env_variant[w]], cfg=ground_cfg,
                                  label="terrain")
         else:
-            scene.add_shape_heightfield(heightfield=hfields[terrain.env_variant[w]],
+            scene.add_shape_heightfield(heightfield=grounds[terrain.env_variant[w]],
                                         cfg=ground_cfg, label="terrain")
         for j, (cx, cy, sx, sy, hz, yaw) in enumerate(cfg.obstacles):
             obstacle_shapes[w, j] = scene.add_shape_box(
@@ -207,10 +207,12 @@ def terrain_mesh(heights: np.ndarray, half: float) -> newton.Mesh:
     return newton.Mesh(verts, faces.astype(np.int32).ravel(), compute_inertia=False)
 
 
-def contact_pairs(model: newton.Model, terrain_colliders: str) -> wp.array | None:
+def contact_pairs(model: newton.Model, robot_shape_range: np.ndarray,
+                  terrain_colliders: str) -> wp.array | None:
     """The explicit broad phase's shape pairs (None: Newton's own list, every robot shape against
     the ground). ``terrain_colliders`` (``SimConfig``) names the robot shapes kept against the
-    ground (``ground`` or ``terrain``); every other pair is kept as it is."""
+    ground (``ground`` or ``terrain``); ``robot_shape_range`` (N, 2) is ``Scene``'s; every other
+    pair is kept as it is."""
     from .config import TERRAIN_COLLIDERS
 
     keep = TERRAIN_COLLIDERS[terrain_colliders]
@@ -219,20 +221,15 @@ def contact_pairs(model: newton.Model, terrain_colliders: str) -> wp.array | Non
     names = [lbl.split("/")[-1] for lbl in model.shape_label]
     ground = np.array([n in ("ground", "terrain") for n in names])
     # robot shapes are named e.g. FL_calf_lower; keep those whose name ends in a kept part
-    robot_low = np.array([any(n == k or n.endswith("_" + k) for k in keep) for n in names])
+    kept = np.array([any(n == k or n.endswith("_" + k) for k in keep) for n in names])
+    robot = np.zeros(len(names), bool)
+    for lo, hi in robot_shape_range:
+        robot[lo:hi] = True
     pairs = model.shape_contact_pairs.numpy()
     a, b = pairs[:, 0], pairs[:, 1]
-    vs_ground = ground[a] | ground[b]
     other = np.where(ground[a], b, a)
-    robot = np.zeros(len(names), bool)
-    robot[_robot_shape_ids(names)] = True
-    drop = vs_ground & robot[other] & ~robot_low[other]
+    drop = (ground[a] | ground[b]) & robot[other] & ~kept[other]
     return wp.array(pairs[~drop], dtype=wp.vec2i, device=model.device)
-
-
-def _robot_shape_ids(names: list[str]) -> list[int]:
-    box_or_world = ("box_shape", "ground", "terrain")
-    return [i for i, n in enumerate(names) if n not in box_or_world and not n.startswith("obstacle_")]
 
 
 def _fix_heightfield_aabbs(model: newton.Model) -> None:

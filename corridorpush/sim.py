@@ -118,7 +118,8 @@ class Sim:
         self.control = model.control()
         newton.eval_fk(model, model.joint_q, model.joint_qd, self._s0)
         self.pipeline = newton.CollisionPipeline(
-            model, shape_pairs_filtered=_scene.contact_pairs(model, cfg.terrain_colliders),
+            model, shape_pairs_filtered=_scene.contact_pairs(model, sc.robot_shape_range,
+                                                             cfg.terrain_colliders),
             reduce_contacts=bool(cfg.reduce_contacts))
         self.contacts = self.pipeline.contacts()
         self.solver = newton.solvers.SolverMuJoCo(

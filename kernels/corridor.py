@@ -447,8 +447,8 @@ def launch_resample_corridor(cfg: CorridorConfig, seed: int, sim, task) -> None:
     wp.launch(resample_corridor, dim=task.corridor.shape[0],
               inputs=[task_sampling.salted_seed(seed, task_sampling.SALT_RESAMPLE_CORRIDOR),
                       float(cfg.goal_tolerance), int(bool(cfg.resample_on_reach)),
-                      float(cfg.random_axis_fraction), sim.rng_counter, task.goal_reached, task.done, task.external, task.seq_len,
-                      sim.base_pos, sim.box_pos, task.final_goal, task.zeta, task.margin_range],
+                      float(cfg.random_axis_fraction), sim.rng_counter, task.goal_reached,
+                      task.done, task.external, task.seq_len, sim.base_pos, sim.box_pos, task.final_goal, task.zeta, task.margin_range],
               outputs=[task.seq_vertices, task.seq_goals, task.seq_index, task.corridor,
                        task.local_goal],
               device=task.corridor.device)

@@ -76,11 +76,13 @@ def _models(args, num_envs: int, cfg_of) -> list[tuple[str, object, object]]:
     """(name, policy, SimConfig) per model from --checkpoint / --policy and --preset."""
     out = []
     if not args.checkpoint and not args.policy:
-        shipped = Path(__file__).resolve().parents[1] / "policies" / "full.pt"
-        if not shipped.exists():
-            raise ValueError("no --checkpoint or --policy given and no pretrained policy is "
-                             f"shipped at {shipped}; pass --checkpoint PATH or --policy "
-                             "zero|random|scripted")
+        from ..learn.checkpoint import pretrained_path
+
+        try:
+            shipped = pretrained_path("full")
+        except FileNotFoundError as e:
+            raise ValueError(f"no --checkpoint or --policy given and {e}; pass --checkpoint "
+                             "PATH or --policy zero|random|scripted") from None
         args.checkpoint = [f"pretrained={shipped}"]
     if args.checkpoint:
         if len(args.preset) not in (1, len(args.checkpoint)):

@@ -140,6 +140,17 @@ PRETRAINED = ("full",)
 """Policies shipped in the package (corridorpush/policies/<name>.pt, described in <name>.json)."""
 
 
+def pretrained_path(name: str = "full") -> Path:
+    """The file of a shipped policy (corridorpush/policies/<name>.pt); raises if it is unknown or
+    not installed."""
+    if name not in PRETRAINED:
+        raise ValueError(f"name = {name!r}; allowed: {', '.join(PRETRAINED)}")
+    path = Path(__file__).resolve().parents[1] / "policies" / f"{name}.pt"
+    if not path.is_file():
+        raise FileNotFoundError(f"the pretrained policy {path} is not installed")
+    return path
+
+
 def pretrained(name: str = "full", device: str | torch.device = "cpu"):
     """A shipped policy and the SimConfig it was trained with: ``(InferencePolicy, SimConfig)``.
 
@@ -151,11 +162,6 @@ def pretrained(name: str = "full", device: str | torch.device = "cpu"):
     """
     from ..config import SimConfig
 
-    if name not in PRETRAINED:
-        raise ValueError(f"name = {name!r}; allowed: {', '.join(PRETRAINED)}")
-    path = Path(__file__).resolve().parents[1] / "policies" / f"{name}.pt"
-    if not path.is_file():
-        raise FileNotFoundError(f"the pretrained policy {path} is not installed")
-    ckpt = read_checkpoint(path, map_location=device)
+    ckpt = read_checkpoint(pretrained_path(name), map_location=device)
     sim = ckpt["configs"].get("sim")
     return _policy_from(ckpt, device), (SimConfig.from_dict(sim) if sim else SimConfig())
