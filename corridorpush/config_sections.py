@@ -46,6 +46,12 @@ class ObservationConfig:
     """Actor history frames (section III-B). Flattened time-major, **oldest first, newest last**."""
     corridor_obs: bool = True
     """Table I ``*masked``: False zeroes the 8 corridor vertex values (NoC ablation)."""
+    corridor_order: str = "push"
+    """Which corridor vertex comes first (Table I gives 4 vertices, not their order). "push": the
+    CCW order is rotated every step so that edge 0 is the one on the right of the push direction
+    (box -> local goal), edge 1 the front: a corridor in any orientation then reads like the
+    training corridors, which are built along the push direction (kernels/corridor.py,
+    order_corridor_by_push). "given": the order in which the corridor was stored."""
     noise: bool = True
     """Add the uniform noise of Table IX to the actor observation."""
     noise_level: float = 1.0
@@ -55,6 +61,9 @@ class ObservationConfig:
 
     def validate(self):
         _check_value("obs.history_length", self.history_length, 1, 100)
+        if self.corridor_order not in ("push", "given"):
+            raise ValueError(f"obs.corridor_order = {self.corridor_order!r} is not allowed; "
+                             "allowed: 'push', 'given'")
         _check_value("obs.noise_level", self.noise_level, 0.0, 10.0)
         _check_value("obs.clip", self.clip, 0.0, 1e6, lo_open=True)
 

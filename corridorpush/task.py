@@ -128,7 +128,8 @@ class TaskLayer:
 
     def compute_geometry(self, sim: SimArrays) -> None:
         """edge_dist, edge_normal, robot_inside, box_inside of the active corridor."""
-        corridor.launch_geometry(sim, self.arrays)
+        corridor.launch_geometry(sim, self.arrays,
+                                 push_order=self.cfg.obs.corridor_order == "push")
 
     def accumulate_episode_sums(self) -> None:
         """episode_sums += this step's weighted reward terms, costs, r_1 and 'outside' flag."""

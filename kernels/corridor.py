@@ -131,6 +131,66 @@ def xy(p: wp.vec3) -> wp.vec2:
     return wp.vec2(p[0], p[1])
 
 
+@wp.func
+def vertex_of(v0: wp.vec2, v1: wp.vec2, v2: wp.vec2, v3: wp.vec2, i: int) -> wp.vec2:
+    """v_i of four vertices held in registers (i in 0..3)."""
+    if i == 0:
+        return v0
+    if i == 1:
+        return v1
+    if i == 2:
+        return v2
+    return v3
+
+
+@wp.func
+def push_order_start(v0: wp.vec2, v1: wp.vec2, v2: wp.vec2, v3: wp.vec2, d: wp.vec2) -> int:
+    """Index k of the edge whose outward normal is closest to -perp(d) (the right-hand side of the
+    push direction d); the first such edge on ties. Rotating the vertex order by k makes edge 0
+    the right side, edge 1 the front, as in a corridor built along d (``ObservationConfig.
+    corridor_order = "push"``)."""
+    right = -perp(d)
+    best = int(0)
+    best_dot = float(-2.0)
+    for i in range(4):
+        a = vertex_of(v0, v1, v2, v3, (i + 3) % 4)
+        b = vertex_of(v0, v1, v2, v3, i)
+        c = vertex_of(v0, v1, v2, v3, (i + 1) % 4)
+        e = vertex_of(v0, v1, v2, v3, (i + 2) % 4)
+        dot = wp.dot(edge_outward_normal(b - a, c - b, e - c, i), right)
+        if dot > best_dot + 1.0e-6:
+            best_dot = dot
+            best = i
+    return best
+
+
+@wp.kernel
+def order_corridor_by_push(
+    # Data in:
+    base_pos: wp.array(dtype=wp.vec3),
+    box_pos: wp.array(dtype=wp.vec3),
+    local_goal: wp.array(dtype=wp.vec2),
+    # Data in and out:
+    corridor: wp.array2d(dtype=wp.vec2),
+):
+    """Rotate the CCW vertex order of each active corridor (N, 4) in place so that vertex 0 starts
+    the edge on the right of the push direction d = unit(local goal - box) (push_direction):
+    a corridor built along d keeps its order, a corridor in any other frame is relabelled so that
+    its vertices mean what they mean in training (edge 0 right, 1 front, 2 left, 3 rear) to within
+    45 degrees. The corridor as a set (inside tests, costs) does not change."""
+    env = wp.tid()
+    v0 = corridor[env, 0]
+    v1 = corridor[env, 1]
+    v2 = corridor[env, 2]
+    v3 = corridor[env, 3]
+    d = push_direction(xy(base_pos[env]), xy(box_pos[env]), local_goal[env])
+    k = push_order_start(v0, v1, v2, v3, d)
+    if k == 0:
+        return
+    for i in range(4):
+        corridor[env, i] = vertex_of(v0, v1, v2, v3, (i + k) % 4)
+
+
 @wp.kernel
 def compute_corridor_geometry(
     # Data in:
@@ -413,9 +473,14 @@ def resample_corridor(
 
 
 # ------------------------------------------------------------------------------------- launches
-def launch_geometry(sim, task) -> None:
+def launch_geometry(sim, task, push_order: bool = False) -> None:
     """edge_dist, edge_normal, robot_inside, box_inside of the active corridor
-    (``sim``: SimArrays, ``task``: TaskArrays)."""
+    (``sim``: SimArrays, ``task``: TaskArrays); with ``push_order`` the active corridor's vertex
+    order is first rotated to the push direction (order_corridor_by_push)."""
+    if push_order:
+        wp.launch(order_corridor_by_push, dim=task.corridor.shape[0],
+                  inputs=[sim.base_pos, sim.box_pos, task.local_goal], outputs=[task.corridor],
+                  device=task.corridor.device)
     wp.launch(compute_corridor_geometry, dim=task.corridor.shape[0],
               inputs=[task.corridor, sim.base_pos, sim.box_pos, task.local_goal],
               outputs=[task.edge_dist, task.edge_normal, task.robot_inside, task.box_inside],

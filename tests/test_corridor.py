@@ -514,3 +514,74 @@ def test_alpha_follows_zeta(zeta):
     assert a.min() >= lo - TOL and a.max() <= 1 + TOL
     # U[lo, 1]: mean (lo + 1) / 2, std (1 - lo) / sqrt(12); 5 standard errors
     assert abs(a.mean() - (lo + 1) / 2) < 5 * (1 - lo) / math.sqrt(12 * n)
+
+
+# ------------------------------------------------------------------- vertex order by push direction
+def order_by_push(corr, robot, box, goal):
+    n = len(robot)
+    sim, task = arrays(n)
+    set_points(sim, task, corr, robot, box, goal)
+    corridor.launch_geometry(sim, task, push_order=True)
+    return task.corridor.numpy(), task.edge_normal.numpy()
+
+
+def test_push_order_relabels_a_turned_corridor_like_a_training_one():
+    # a corridor built along d = +x (vertex 0 rear-right), listed from each of its 4 vertices:
+    # every listing comes back starting at the rear-right vertex (-1, -0.5)
+    base = rect(np.array([1.0, 0.0]), 0.0, 2.0, 0.5)
+    corr = np.array([np.roll(base, -k, axis=0) for k in range(4)])
+    robot, box, goal = [[-0.5, 0.0]] * 4, [[0.0, 0.0]] * 4, [[2.0, 0.0]] * 4
+    out, normal = order_by_push(corr, robot, box, goal)
+    for k in range(4):
+        np.testing.assert_allclose(out[k], base, atol=TOL)
+        np.testing.assert_allclose(normal[k], [[0, -1], [1, 0], [0, 1], [-1, 0]], atol=TOL)
+    # push along +y: the right side is +x, so the edge x = 3 (old edge 1) becomes edge 0
+    out, normal = order_by_push([base], [[0.0, -0.5]], [[0.0, 0.0]], [[0.0, 1.0]])
+    np.testing.assert_allclose(out[0], np.roll(base, -1, axis=0), atol=TOL)
+    np.testing.assert_allclose(normal[0, 0], [1, 0], atol=TOL)
+
+
+def test_push_order_random_matches_numpy_and_keeps_the_corridor():
+    from corridorpush.deploy.obs_builder import push_order
+    rng = np.random.default_rng(11)
+    n = 64
+    corr = np.array([np.roll(rect(rng.uniform(-2, 2, 2), rng.uniform(-math.pi, math.pi),
+                                  rng.uniform(0.3, 3), rng.uniform(0.3, 2)), -rng.integers(4),
+                             axis=0) for _ in range(n)])
+    robot, box, goal = (rng.uniform(-3, 3, (n, 2)) for _ in range(3))
+    out, normal = order_by_push(corr, robot, box, goal)
+    cos45 = math.cos(math.pi / 4)
+    for i in range(n):
+        d = np_push_direction(robot[i], box[i], goal[i])
+        right = np.array([d[1], -d[0]])
+        # a cyclic relabelling of the same CCW corridor ...
+        k = int(np.argmin(np.linalg.norm(corr[i] - out[i, 0], axis=1)))
+        np.testing.assert_allclose(out[i], np.roll(corr[i], -k, axis=0), atol=TOL)
+        # ... whose edge 0 is the one on the right of the push direction (within 45 degrees)
+        assert normal[i, 0] @ right >= cos45 - 1e-5
+        np.testing.assert_allclose(out[i], push_order(corr[i], robot[i], box[i], goal[i]),
+                                   atol=TOL)
+    # idempotent: ordering again changes nothing
+    again, _ = order_by_push(out, robot, box, goal)
+    np.testing.assert_allclose(again, out, atol=0)
+    # the inside flags and the distances as a set do not depend on the order
+    d0, _, r0, b0 = geometry(corr, robot, box, goal)
+    d1, _, r1, b1 = geometry(out, robot, box, goal)
+    np.testing.assert_array_equal(r0, r1)
+    np.testing.assert_array_equal(b0, b1)
+    np.testing.assert_allclose(np.sort(d0, axis=2), np.sort(d1, axis=2), atol=TOL)
+
+
+def test_push_order_degenerate_directions():
+    from corridorpush.deploy.obs_builder import push_order
+    base = rect(np.zeros(2), 0.0, 1.0, 1.0)
+    # box at the goal: d = unit(box - robot) = -y, the right side is -x: old edge 3 becomes edge 0
+    out, _ = order_by_push([base], [[0.0, 0.5]], [[0.0, 0.0]], [[0.0, 0.0]])
+    np.testing.assert_allclose(out[0], np.roll(base, -3, axis=0), atol=TOL)
+    # robot, box and goal at one point: d = +x, the order of a corridor built along +x stays
+    out, _ = order_by_push([base], [[0.0, 0.0]], [[0.0, 0.0]], [[0.0, 0.0]])
+    np.testing.assert_allclose(out[0], base, atol=TOL)
+    for r, b, g in (([0.0, 0.5], [0.0, 0.0], [0.0, 0.0]), ([0.0, 0.0], [0.0, 0.0], [0.0, 0.0])):
+        want, _ = order_by_push([base], [r], [b], [g])
+        np.testing.assert_allclose(push_order(base, np.array(r), np.array(b), np.array(g)),
+                                   want[0], atol=TOL)

@@ -61,7 +61,11 @@ def test_real_sim_takes_the_task_and_legs_match_feet():
                      box_pos=ts.box_pos[ids])
     obs = sim.reset()
     tv = {k: v.cpu().numpy() for k, v in sim.task_view.items()}
-    np.testing.assert_allclose(tv["corridor"], ts.corridors[:, 0], atol=1e-5)
+    # the active corridor as handed over, its vertex order rotated to the push direction
+    # (obs.corridor_order = "push"): the same CCW polygon
+    for got, want in zip(tv["corridor"], ts.corridors[:, 0]):
+        k = int(np.argmin(np.linalg.norm(want - got[0], axis=1)))
+        np.testing.assert_allclose(got, np.roll(want, -k, axis=0), atol=1e-5)
     np.testing.assert_allclose(tv["final_goal"], ts.goal, atol=1e-5)
     np.testing.assert_allclose(tv["local_goal"], ts.local_goals[:, 0], atol=1e-5)
     np.testing.assert_array_equal(tv["seq_len"], ts.seq_len)

@@ -294,7 +294,13 @@ def test_random_frames_match_reference(builder):
         sign = rng.choice([-1.0, 1.0])                   # q and -q are the same orientation
         f = _last(builder.build(RawMeasurement(sign * q, gyro, qm[M2S], qd[M2S],
                                                p_r, p_o, verts, p_g)))
-        ref = np.clip(_reference_frame(yaw, pitch, roll, gyro, qm, qd, a, p_r, p_o, p_g, verts, k),
+        # corridor_order "push": the edge whose outward normal (-v, u, v, -u for edges 0..3) is
+        # closest to the right of d = unit(p_g - p_o) comes first
+        d = (p_g - p_o) / np.linalg.norm(p_g - p_o)
+        first = int(np.argmax(np.array([-v, u, v, -u]) @ np.array([d[1], -d[0]])))
+        ordered = np.roll(verts, -first, axis=0)
+        ref = np.clip(_reference_frame(yaw, pitch, roll, gyro, qm, qd, a, p_r, p_o, p_g, ordered,
+                                       k),
                       -CFG.obs.clip, CFG.obs.clip)
         assert np.allclose(f, ref, atol=TOL * max(1.0, np.abs(ref).max()))
 
@@ -348,6 +354,9 @@ def test_reproduces_sim_actor_obs_over_an_episode():
     cfg.terrain = dataclasses.replace(cfg.terrain, kind="flat")
     cfg.rand = RandomizationConfig.off()
     cfg.obs = dataclasses.replace(cfg.obs, noise=False)
+    # turned corridors, and the builder gets each corridor listed from a random vertex: its
+    # push-direction order must relabel it exactly as the Sim does
+    cfg.corridor = dataclasses.replace(cfg.corridor, random_axis_fraction=1.0)
     sim = Sim(cfg, device="cpu", seed=0)
     sim.reset()
     builders = [ObservationBuilder(cfg) for _ in range(2)]
@@ -362,7 +371,9 @@ def test_reproduces_sim_actor_obs_over_an_episode():
             gyro = quat_to_matrix(qw).T @ d["base_ang_vel"][i]     # world -> base frame
             raw = RawMeasurement(qw, gyro, d["joint_pos"][i][M2S],
                                  d["joint_vel"][i][M2S], d["base_pos"][i][:2],
-                                 d["box_pos"][i][:2], d["corridor"][i], d["local_goal"][i])
+                                 d["box_pos"][i][:2],
+                                 np.roll(d["corridor"][i], -int(rng.integers(4)), axis=0),
+                                 d["local_goal"][i])
             assert np.allclose(b.build(raw), d["actor_obs"][i], atol=TOL), f"step {t} env {i}"
         a = rng.uniform(-0.5, 0.5, (2, 12)).astype(np.float32)
         out = sim.step(torch.from_numpy(a))

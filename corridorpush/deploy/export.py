@@ -92,6 +92,10 @@ class PolicyContract:
     fall_tilt: float
     kinematics: dict[str, Any]
     """Leg chains for the front-feet term (LegKinematics.to_dict)."""
+    corridor_order: str = "given"
+    """Which corridor vertex comes first: "push" (rotated so that edge 0 is on the right of the push
+    direction box -> local goal, ObservationConfig.corridor_order) or "given" (as the planner lists
+    them; contracts written before the field existed)."""
     history_order: str = "oldest_first"
     joint_order: str = "model"
     frames: dict[str, str] = field(default_factory=lambda: dict(FRAMES))
@@ -129,6 +133,9 @@ class PolicyContract:
         if not 1 <= self.history_length <= 100 or self.obs_dim != self.frame_dim * self.history_length:
             raise ValueError(f"contract obs_dim = {self.obs_dim} must equal frame_dim "
                              f"{self.frame_dim} x history_length {self.history_length} (1..100)")
+        if self.corridor_order not in ("push", "given"):
+            raise ValueError(f"contract corridor_order {self.corridor_order!r}; allowed: 'push', "
+                             "'given'")
         if self.history_order != "oldest_first" or self.joint_order != "model":
             raise ValueError(f"contract history_order {self.history_order!r} / joint_order "
                              f"{self.joint_order!r}; allowed: 'oldest_first' / 'model'")
@@ -197,6 +204,7 @@ def contract_from_config(cfg: SimConfig, xml: str | Path | None = None,
     return PolicyContract(
         obs_dim=ACTOR_FRAME_DIM * cfg.obs.history_length, frame_dim=ACTOR_FRAME_DIM,
         history_length=cfg.obs.history_length, terms=terms, corridor_obs=cfg.obs.corridor_obs,
+        corridor_order=cfg.obs.corridor_order,
         obs_clip=cfg.obs.clip, action_dim=12, action_scale=cfg.action_scale,
         hip_scale_reduction=cfg.hip_scale_reduction, action_scales=scales,
         default_joint_pos=[float(x) for x in cfg.default_joint_pos],
@@ -380,7 +388,8 @@ def load_exported(path: str | Path, backend: str = "auto", num_threads: int = 1)
         raise ValueError(f"{fpath} carries no embedded contract ({CONTRACT_KEY}); re-export it")
     emb = PolicyContract.from_dict(json.loads(embedded))
     for key in ("obs_dim", "frame_dim", "history_length", "terms", "action_dim", "joint_names",
-                "sdk_to_model", "default_joint_pos", "action_scales", "corridor_obs", "obs_clip"):
+                "sdk_to_model", "default_joint_pos", "action_scales", "corridor_obs", "corridor_order",
+                "obs_clip"):
         if getattr(emb, key) != getattr(contract, key):
             raise ValueError(f"{fpath} was exported with {key} = {getattr(emb, key)!r} but {cpath} "
                              f"says {getattr(contract, key)!r}: policy and contract do not match")

@@ -322,6 +322,47 @@ def _rot2_heading(yaw: float, v: np.ndarray) -> np.ndarray:
     return np.stack([c * v[..., 0] + s * v[..., 1], -s * v[..., 0] + c * v[..., 1]], axis=-1)
 
 
+_SQUARE_NORMALS = np.array([[0.0, -1.0], [1.0, 0.0], [0.0, 1.0], [-1.0, 0.0]])
+
+
+def _edge_normals(v: np.ndarray) -> np.ndarray:
+    """(4, 2) outward unit normals of a CCW corridor (4, 2), with kernels/corridor.py's fallbacks
+    for zero-length edges (previous edge's direction, else minus the next's, else a square's)."""
+    e = np.roll(v, -1, axis=0) - v                      # e_i = v_{i+1} - v_i
+    out = np.empty((4, 2))
+    for i in range(4):
+        le, lp, ln = (np.linalg.norm(e[i]), np.linalg.norm(e[i - 1]),
+                      np.linalg.norm(e[(i + 1) % 4]))
+        if le > 1e-6:
+            out[i] = (e[i][1] / le, -e[i][0] / le)
+        elif lp > 1e-6:
+            out[i] = e[i - 1] / lp
+        elif ln > 1e-6:
+            out[i] = -e[(i + 1) % 4] / ln
+        else:
+            out[i] = _SQUARE_NORMALS[i]
+    return out
+
+
+def push_order(corridor: np.ndarray, p_r: np.ndarray, p_o: np.ndarray,
+               p_g: np.ndarray) -> np.ndarray:
+    """The corridor (4, 2) with its CCW order rotated so that edge 0 is the edge whose outward
+    normal is closest to the right of the push direction d = unit(p_g - p_o) (unit(p_o - p_r) if
+    the box is at the goal, +x if the robot is there too), first such edge on ties:
+    ``ObservationConfig.corridor_order = "push"``, as kernels/corridor.py's order_corridor_by_push."""
+    d = p_g - p_o
+    if np.linalg.norm(d) <= 1e-6:
+        d = p_o - p_r
+    d = d / np.linalg.norm(d) if np.linalg.norm(d) > 1e-6 else np.array([1.0, 0.0])
+    right = np.array([d[1], -d[0]])
+    dots = _edge_normals(corridor) @ right
+    k, best = 0, -2.0
+    for i in range(4):
+        if dots[i] > best + 1e-6:
+            k, best = i, dots[i]
+    return np.roll(corridor, -k, axis=0)
+
+
 class ObservationBuilder:
     """Keeps the actor history and returns the policy input from raw measurements.
 
@@ -401,6 +442,9 @@ class ObservationBuilder:
         qd_model = m["joint_vel"][self.sdk_to_model]
         feet = self.kinematics.foot_positions(q_model, ("FL", "FR"))
         p_r, p_o, p_g = m["robot_pos"], m["box_pos"], m["goal"]
+        corridor = m["corridor"]
+        if self.contract.corridor_order == "push":
+            corridor = push_order(corridor, p_r, p_o, p_g)
         t = {
             "ang_vel": m["imu_gyro"],
             "orientation_x": rz_t @ rot[:, 0],               # base x-axis in the heading frame
@@ -416,7 +460,7 @@ class ObservationBuilder:
             "obj_pos": _rot2_heading(yaw, p_o - p_r),
             "goal_pos": _rot2_heading(yaw, p_g - p_r),
             "goal_pos_obj": _rot2_heading(yaw, p_g - p_o),
-            "corridor_vertices": _rot2_heading(yaw, m["corridor"] - p_r).reshape(8),
+            "corridor_vertices": _rot2_heading(yaw, corridor - p_r).reshape(8),
         }
         if not self.contract.corridor_obs:
             t["corridor_vertices"] = np.zeros(8)
