@@ -102,6 +102,17 @@ class SimConfig:
     """Newton's contact reduction for mesh and heightfield triangles (a hashtable that keeps a
     few contacts per shape pair); ``False`` hands every triangle contact to the solver (more
     rows, no reduction kernels). A speed variant of the bench."""
+    max_triangle_pairs_per_env: int = 0
+    """Capacity of Newton's heightfield/mesh triangle-pair buffer, per env (times num_envs); 0
+    leaves it to Newton, whose estimate at 4096 envs is 3 072 a world (12.6 M pairs, 896 MiB of
+    pair and contact-reduction buffers, Newton's warning on the H200) while a robot on 0.4 m
+    cells uses about 25 (27 at most under random actions, CPU, 64 envs, mixed terrain). 64 with
+    ``contact_hashtable_factor = 1`` keeps the trajectory (tested); with the factor at 0.25 the
+    hashtable is too small for it and drops contacts. An overflow drops contacts (Newton warns).
+    A speed variant of the bench: the buffers are probed every physics step."""
+    contact_hashtable_factor: float = 0.25
+    """Newton's ``contact_reduction_hashtable_size_factor``: reduction-hashtable entries per
+    triangle pair of capacity (Newton's default 0.25)."""
     nconmax: int = 64
     njmax: int = 160
     env_spacing: float = 0.0
@@ -151,6 +162,9 @@ class SimConfig:
                              + ", ".join(TERRAIN_COLLIDERS))
         if self.contacts != "newton":
             raise ValueError(f"sim.contacts = {self.contacts!r}; allowed: newton")
+        _check_value("sim.max_triangle_pairs_per_env", self.max_triangle_pairs_per_env, 0, 100000)
+        _check_value("sim.contact_hashtable_factor", self.contact_hashtable_factor, 0.0, 16.0,
+                     lo_open=True)
         _check_value("sim.nconmax", self.nconmax, 8, 4096)
         _check_value("sim.njmax", self.njmax, 16, 16384)
         _check_value("sim.max_corridors", self.max_corridors, 1, 64)

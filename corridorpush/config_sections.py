@@ -238,7 +238,9 @@ class CorridorConfig:
     box of robot, box and sub-goal in that frame, grown by the margin. Table XI's corridors are
     randomly oriented; on a Table XI cell (Size 0.4, Level 1, 32 trials, CPU) iteration 863,
     trained on aligned corridors only, arrived in 3 % of the trials as drawn and in 47 % with each
-    corridor turned onto the box->goal line. 0 = the paper's training corridors."""
+    corridor turned onto the box->goal line (with ``obs.corridor_order = "push"``, which reads a
+    turned corridor's vertices in the training order: 31 % as drawn). 0 = the paper's training
+    corridors."""
     goal_tolerance: float = 0.25
     """Box within this planar distance of the local goal counts as reached [m]."""
     resample_on_reach: bool = True

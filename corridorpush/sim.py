@@ -120,7 +120,10 @@ class Sim:
         self.pipeline = newton.CollisionPipeline(
             model, shape_pairs_filtered=_scene.contact_pairs(model, sc.robot_shape_range,
                                                              cfg.terrain_colliders),
-            reduce_contacts=bool(cfg.reduce_contacts))
+            reduce_contacts=bool(cfg.reduce_contacts),
+            max_triangle_pairs=(int(cfg.max_triangle_pairs_per_env) * n
+                                if cfg.max_triangle_pairs_per_env > 0 else None),
+            contact_reduction_hashtable_size_factor=float(cfg.contact_hashtable_factor))
         self.contacts = self.pipeline.contacts()
         self.solver = newton.solvers.SolverMuJoCo(
             model, use_mujoco_contacts=False, njmax=cfg.njmax, nconmax=cfg.nconmax,

@@ -1,10 +1,10 @@
 """The policy shipped in the package: it loads on CPU, fits the Sim's contract, the README's main
 job (``corridorpush play`` with no policy argument) runs it end to end, and it pushes a box to the
-goal inside the corridor on a fixed easy task.
+goal inside the corridor on a fixed easy task and keeps it there.
 
-It is a partly trained checkpoint (corridorpush/policies/full.json, docs/results.md): it pushes,
-but does not yet stop at the goal, so the easy test asks for the box at the goal with robot and box
-inside the corridor up to that moment (what happens after the arrival is Table XI's business)."""
+It is a partly trained checkpoint (corridorpush/policies/full.json, docs/results.md): Table XI is
+not at the paper's level yet, but on an easy straight push it arrives, stops at the goal and stays
+inside the corridor for the whole episode."""
 
 import json
 from pathlib import Path
@@ -42,9 +42,12 @@ def test_main_job_runs_the_shipped_policy(tmp_path):
 
 
 # A straight push on flat ground: robot 0.7 m behind a 0.4 m, 4 kg cube, goal 2 m ahead, one
-# 1.2 m wide corridor that reaches 0.8 m past the goal. Seed 0, four envs (four noise streams).
-# Measured on seeds 0-9 x 4 envs: 38 of 40 runs met every condition below, so the test asks 3
-# of 4 (a platform whose floating point differs still passes; a policy that does not push fails).
+# 1.2 m wide corridor that reaches 0.8 m past the goal, a 10 s episode. Seed 0, four envs (four
+# noise streams). Measured with the shipped policy (iteration 2231) on seeds 0-9 x 4 envs: 40 of
+# 40 runs met every condition below (arrival at 3.7-5.3 s, robot and box inside the corridor for
+# all 10 s, the box 0.07-0.17 m from the goal at the end), so the test asks 3 of 4 (a platform
+# whose floating point differs still passes; a policy that does not push, overshoots or leaves
+# the corridor fails).
 EASY = {"name": "easy_push", "bounds": [-3, 5, -3, 3], "terrain": "flat", "episode_s": 10.0,
         "robot": {"pos": [-0.7, 0.0], "yaw": 0.0},
         "box": {"pos": [0.0, 0.0], "size": 0.4, "mass": 4.0}, "goal": [2.0, 0.0],
@@ -57,23 +60,21 @@ def test_shipped_policy_pushes_the_box_to_the_goal_inside_the_corridor():
     res = run_mission(mission_from_dict(EASY), harness.checkpoint_policy(path, "cpu"),
                       harness.checkpoint_config(path), device="cpu", seed=0, repeats=4)
     out, tr = res.outcomes, res.trajectories
-    inside = tr.robot_inside & tr.box_inside
-    good = []
-    for i in range(4):
-        ok = bool(out.arrived[i]) and out.first_arrival_time[i] < 9.0 and not out.fell[i]
-        if ok:   # robot and box inside the corridor at every recorded step up to the arrival
-            ok = bool(inside[:int(round(out.first_arrival_time[i] / tr.dt)), i].all())
-        good.append(ok)
-    assert sum(good) >= 3, (f"runs meeting the goal: {good}; box-to-goal distance at the end "
-                            f"{out.final_dist}, arrival times {out.first_arrival_time}")
+    inside = (tr.robot_inside & tr.box_inside).all(axis=0)     # every recorded step, all 10 s
+    good = (out.arrived & (out.first_arrival_time < 7.0) & ~out.fell & inside
+            & (out.final_dist < 0.25))                         # still at the goal at the end
+    assert good.sum() >= 3, (f"runs meeting the goal: {good.tolist()}; inside throughout "
+                             f"{inside.tolist()}, fell {out.fell.tolist()}, box-to-goal distance "
+                             f"at the end {out.final_dist}, arrival times {out.first_arrival_time}")
     # the box really travelled from its start towards the goal (not a scoring artefact)
     moved = np.linalg.norm(tr.box_xy[-1] - tr.box_xy0, axis=-1)
-    assert (moved[np.array(good)] > 1.5).all()
+    assert (moved[good] > 1.5).all()
 
 
 def test_pretrained_api_runs_in_the_sim():
     policy, cfg = corridorpush.pretrained()
-    assert cfg.terrain.resolution == 0.4 and cfg.solver_iterations == 2   # as trained
+    assert cfg.terrain.resolution == 0.4 and cfg.solver_iterations == 10  # as trained
+    assert cfg.obs.corridor_order == "push" and cfg.cost.fall_cost == 100.0
     cfg.terrain.kind = "flat"
     sim = corridorpush.Sim(cfg, num_envs=2, device="cpu", seed=0)
     obs = sim.reset()

@@ -380,3 +380,32 @@ def test_unreduced_triangle_contacts_rest_alike_with_more_contacts():
         rest[reduce] = (base_height(sim), int(sim.contacts.rigid_contact_count.numpy()[0]))
     assert (rest[True][0] - rest[False][0]).abs().max() < 2e-3
     assert rest[False][1] > 2 * rest[True][1]
+
+
+def test_triangle_pair_capacity_per_env():
+    """sim.max_triangle_pairs_per_env sizes Newton's triangle-pair buffer (times num_envs; Newton's
+    own estimate is 3 072 a world at 4096 envs, some 25 are used), contact_hashtable_factor its
+    reduction hashtable. 64 a world with a factor of 1 gives the trajectory of Newton's own sizes
+    on mixed terrain under random actions (a factor of 0.25 there drops contacts: the robot
+    stands 9 mm lower, CPU bench); out-of-range values raise."""
+    rest = {}
+    acts = torch.from_numpy(np.random.default_rng(0).uniform(-1, 1, (60, N, 12)).astype(np.float32))
+    for per_env, factor in ((0, 0.25), (64, 1.0)):
+        cfg = quiet_cfg(max_triangle_pairs_per_env=per_env, contact_hashtable_factor=factor)
+        cfg.terrain.kind = "mixed"
+        sim = make(cfg)
+        cap = sim.pipeline.narrow_phase.max_triangle_pairs
+        assert cap == (64 * N if per_env else cap) and cap >= 64 * N
+        sim.reset()
+        used = 0
+        for a in acts:
+            sim.step(a)
+            used = max(used, int(sim.pipeline.narrow_phase.triangle_pairs_count.numpy()[0]))
+        assert 0 < used <= 64 * N
+        rest[per_env] = sim.state.base_pos.clone()
+    assert (rest[0] - rest[64]).abs().max() < 1e-5
+    with pytest.raises(ValueError, match=r"sim.max_triangle_pairs_per_env = -1(\.0)? is outside "
+                                         r"the allowed range \[0, 100000\]"):
+        SimConfig(max_triangle_pairs_per_env=-1).validate()
+    with pytest.raises(ValueError, match="sim.contact_hashtable_factor = 0.0 is outside"):
+        SimConfig(contact_hashtable_factor=0.0).validate()
