@@ -4,9 +4,10 @@
 # what was carried is copied to /tmp/carry, which lasts as long as the machine stays warm:
 #   .warpcache_*/warpcache.tar.xz.part*  -> /tmp/carry/warpcache/ (bench/gpu_train_eval.sh
 #                                            unpacks the parts once all are there)
-#   .resume/*                            -> /tmp/carry/resume/    (RESUME_FROM=/tmp/carry/resume/x)
+#   .resume*/*                           -> /tmp/carry/resume/    (RESUME_FROM=/tmp/carry/resume/x;
+#                                            .resume, .resume_b, ...: one checkpoint per call)
 set -eu
 mkdir -p /tmp/carry/warpcache /tmp/carry/resume
 for f in .warpcache_*/warpcache.tar.xz.part*; do [ -f "$f" ] && cp "$f" /tmp/carry/warpcache/; done
-for f in .resume/*; do [ -f "$f" ] && cp "$f" /tmp/carry/resume/; done
+for f in .resume*/*; do [ -f "$f" ] && cp "$f" /tmp/carry/resume/; done
 echo "carried so far: $(ls /tmp/carry/warpcache /tmp/carry/resume | tr '\n' ' ')"

@@ -198,6 +198,11 @@ def test_exported_policy_end_to_end(policy_dir, tmp_path):
                      "--out", str(tmp_path / "r2.json")]) == 0
     rep = json.loads((tmp_path / "r2.json").read_text())
     assert rep["summary"]["n"] == 2 and len(rep["missions"][0]["runs"]) == 2
+    # --out naming an existing folder: the report goes into it
+    (tmp_path / "reports").mkdir()
+    assert cli_main(["sim2sim", "--policy", str(policy_dir), "--mission", str(mfile),
+                     "--episode-s", "0.1", "--out", str(tmp_path / "reports")]) == 0
+    assert json.loads((tmp_path / "reports" / "sim2sim.json").read_text())["summary"]["n"] == 1
     with pytest.raises(ValueError, match="needs --noise"):
         cli_main(["sim2sim", "--policy", str(policy_dir), "--mission", str(mfile),
                   "--repeats", "2"])

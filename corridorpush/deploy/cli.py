@@ -104,7 +104,9 @@ def add_sim2sim_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--solver-iterations", type=int, nargs=2, default=None, metavar=("IT", "LS"),
                    help="MuJoCo solver and line-search iteration caps instead of the contract's "
                         "(e.g. 10 10 for converged physics under a policy trained with 2 4)")
-    p.add_argument("--out", type=Path, default=None, help="write the report as JSON here")
+    p.add_argument("--out", type=Path, default=None,
+                   help="write the report as JSON here (a file; an existing folder gets "
+                        "<folder>/sim2sim.json)")
     p.set_defaults(func=run_sim2sim)
     return p
 
@@ -126,6 +128,9 @@ def run_sim2sim(args) -> int:
         raise ValueError(f"--repeats = {args.repeats} is outside the allowed range [1, 1000]")
     if args.repeats > 1 and not args.noise:
         raise ValueError("--repeats > 1 needs --noise (without noise every run is the same)")
+    out = args.out
+    if out is not None and out.is_dir():     # decided before the runs, not after them
+        out = out / "sim2sim.json"
     pol = load_exported(args.policy, backend=args.backend)
     missions = [load_mission(m) for m in args.mission]
     reports, all_out = [], []
@@ -168,10 +173,10 @@ def run_sim2sim(args) -> int:
              "backend": pol.backend, "simulator": "mujoco-c"}
     print(f"all: success {total['success_rate']:.1f} %, arrival {total['arrival_rate']:.1f} % "
           f"({total['n']} runs)")
-    if args.out is not None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps({"summary": total, "missions": reports}, indent=2))
-        print(f"report: {args.out}")
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps({"summary": total, "missions": reports}, indent=2))
+        print(f"report: {out}")
     return 0
 
 

@@ -68,7 +68,9 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
                    help="config override, repeatable: sim.<field>=..., train.<field>=..., "
                         "toy.<field>=... (values parsed as JSON)")
     p.add_argument("--time-limit-s", type=float, default=None,
-                   help="stop cleanly with a checkpoint before this wall time [s]")
+                   help="stop cleanly with a checkpoint before this wall time [s], counted from "
+                        "the command's start (building the Sim, compiling and loading a "
+                        "checkpoint included)")
     p.add_argument("--log-interval", type=int, default=1,
                    help="print a progress line every this many iterations (default: 1)")
     p.add_argument("--no-tensorboard", action="store_true", help="do not write TensorBoard logs")
@@ -138,6 +140,7 @@ def run_train(args: argparse.Namespace) -> int:
     """Run ``corridorpush train``; returns the process exit code (2 on bad input). Under
     torchrun (``WORLD_SIZE`` > 1) every rank runs this and joins the process group."""
     ctx = None
+    t_start = time.perf_counter()
     try:
         task, sim, train, toy, ck_path = _configs(args)
         if args.time_limit_s is not None and args.time_limit_s <= 0:
@@ -185,7 +188,10 @@ def run_train(args: argparse.Namespace) -> int:
         ranks = f" x {ctx.world_size} ranks ({ctx.backend})" if ctx is not None else ""
         say(f"training {task} ({env.num_envs} envs{ranks}, {device}, "
             f"{train.constraint_method}) for {remaining} iterations into {run_dir}")
-        runner.learn(remaining, time_limit_s=args.time_limit_s)
+        limit = None
+        if args.time_limit_s is not None:  # what is left after the start-up
+            limit = max(args.time_limit_s - (time.perf_counter() - t_start), 1e-3)
+        runner.learn(remaining, time_limit_s=limit)
         say(f"stopped at iteration {runner.iteration}/{train.max_iterations}; checkpoint "
             f"{run_dir / ckpt_io.LATEST}")
         return 0
