@@ -218,6 +218,30 @@ def test_cli_time_limit_and_bad_input(tmp_path, capsys):
     assert "--resume PATH_OR_RUN_DIR" in capsys.readouterr().out
 
 
+def test_cli_time_limit_counts_the_start_up(tmp_path, monkeypatch):
+    """--time-limit-s is wall time from the command's start: what building the env took is
+    taken off the limit handed to the runner."""
+    import time
+
+    import corridorpush.learn.cli as learn_cli
+    seen = {}
+
+    class SlowToy(PointMassCorridor):
+        def __init__(self, *a, **kw):
+            time.sleep(0.5)             # a slow start-up (the Sim: build, graph capture)
+            super().__init__(*a, **kw)
+
+    def learn(self, n, time_limit_s=None):
+        seen["limit"] = time_limit_s
+        return []
+
+    monkeypatch.setattr(learn_cli, "PointMassCorridor", SlowToy)
+    monkeypatch.setattr(OnPolicyRunner, "learn", learn)
+    rc = main(["train", "--task", "toy", "--max-iterations", "5", "--run-dir",
+               str(tmp_path / "t"), "--time-limit-s", "10", "--no-tensorboard", *NET])
+    assert rc == 0 and 0.0 < seen["limit"] <= 9.5
+
+
 def test_episode_statistics_weighting():
     r = make_runner("none")
     rec = r.learn(3)[-1]
