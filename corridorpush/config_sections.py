@@ -246,7 +246,7 @@ class CorridorConfig:
     resample_on_reach: bool = True
     corner_fraction: float = 0.0
     """Share of training resets that draw a perpendicular-turn task instead (two corridors at a
-    right angle, the paper's stated failure case; see kernels/corridor.py store_corner_task).
+    right angle, the paper's stated failure case; see kernels/corridor_tasks.py store_corner_task).
     0 = the paper's training distribution."""
 
     def validate(self):

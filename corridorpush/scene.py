@@ -207,6 +207,19 @@ def terrain_mesh(heights: np.ndarray, half: float) -> newton.Mesh:
     return newton.Mesh(verts, faces.astype(np.int32).ravel(), compute_inertia=False)
 
 
+def collision_pipeline(cfg: SimConfig, sc: "Scene", n: int) -> newton.CollisionPipeline:
+    """Newton's collision pipeline for the scene: the explicit shape pairs of ``contact_pairs``,
+    contact reduction, and the triangle-pair capacity and hashtable of ``cfg``
+    (``max_triangle_pairs_per_env`` times the ``n`` envs; 0 leaves it to Newton)."""
+    per_env = int(cfg.max_triangle_pairs_per_env)
+    return newton.CollisionPipeline(
+        sc.model, shape_pairs_filtered=contact_pairs(sc.model, sc.robot_shape_range,
+                                                     cfg.terrain_colliders),
+        reduce_contacts=bool(cfg.reduce_contacts),
+        max_triangle_pairs=per_env * n if per_env > 0 else None,
+        contact_reduction_hashtable_size_factor=float(cfg.contact_hashtable_factor))
+
+
 def contact_pairs(model: newton.Model, robot_shape_range: np.ndarray,
                   terrain_colliders: str) -> wp.array | None:
     """The explicit broad phase's shape pairs (None: Newton's own list, every robot shape against

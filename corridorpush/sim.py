@@ -117,13 +117,7 @@ class Sim:
         self._s0, self._s1 = model.state(), model.state()
         self.control = model.control()
         newton.eval_fk(model, model.joint_q, model.joint_qd, self._s0)
-        self.pipeline = newton.CollisionPipeline(
-            model, shape_pairs_filtered=_scene.contact_pairs(model, sc.robot_shape_range,
-                                                             cfg.terrain_colliders),
-            reduce_contacts=bool(cfg.reduce_contacts),
-            max_triangle_pairs=(int(cfg.max_triangle_pairs_per_env) * n
-                                if cfg.max_triangle_pairs_per_env > 0 else None),
-            contact_reduction_hashtable_size_factor=float(cfg.contact_hashtable_factor))
+        self.pipeline = _scene.collision_pipeline(cfg, sc, n)
         self.contacts = self.pipeline.contacts()
         self.solver = newton.solvers.SolverMuJoCo(
             model, use_mujoco_contacts=False, njmax=cfg.njmax, nconmax=cfg.nconmax,

@@ -24,7 +24,8 @@ import warp as wp
 
 from .config import COST_NAMES, REWARD_NAMES, SimConfig
 from .curriculum import Curriculum
-from .kernels import corridor, costs, observations, rewards, task_sampling, terminations
+from .kernels import (corridor, corridor_tasks, costs, observations, rewards, task_sampling,
+                      terminations)
 from .state import SimArrays
 from .task_state import TaskArrays, allocate_task_arrays
 
@@ -153,7 +154,7 @@ class TaskLayer:
         corridor (drawn for training envs, copied for external ones), history cleared, episode
         sums zeroed."""
         self._rng_counter = sim.rng_counter
-        corridor.launch_reset_corridor(self.cfg.corridor, self.seed, sim, self.arrays, env_mask)
+        corridor_tasks.launch_reset_corridor(self.cfg.corridor, self.seed, sim, self.arrays, env_mask)
         wp.launch(clear_episode_sums, dim=self.arrays.episode_sums.shape, inputs=[env_mask],
                   outputs=[self.arrays.episode_sums], device=self.device)
         observations.launch_clear_history(self.arrays, env_mask)
@@ -162,7 +163,7 @@ class TaskLayer:
         """Command resampling where goal_reached and not done (new sub-goal and corridor for
         training envs, next corridor of the sequence for external envs)."""
         self._rng_counter = sim.rng_counter
-        corridor.launch_resample_corridor(self.cfg.corridor, self.seed, sim, self.arrays)
+        corridor_tasks.launch_resample_corridor(self.cfg.corridor, self.seed, sim, self.arrays)
 
     def observe(self, sim: SimArrays) -> None:
         """Geometry of the (possibly new) corridor, then actor frame, history shift and critic obs.

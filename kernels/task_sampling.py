@@ -26,9 +26,9 @@ from corridorpush.config import CorridorConfig
 SALT_SPAWN = 11 << 20
 """sample_spawn: robot yaw, box distance and bearing, goal distance and angle."""
 SALT_RESET_CORRIDOR = 12 << 20
-"""corridor.reset_corridor: alpha and margin of the first corridor of an episode."""
+"""corridor_tasks.reset_corridor: alpha and margin of the first corridor of an episode."""
 SALT_RESAMPLE_CORRIDOR = 13 << 20
-"""corridor.resample_corridor: alpha and margin at a command resampling."""
+"""corridor_tasks.resample_corridor: alpha and margin at a command resampling."""
 
 RNG_STRIDE = wp.constant(1000003)
 """Per-env offset stride of the counter-based generator (a prime above 10^6)."""

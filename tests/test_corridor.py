@@ -1,4 +1,5 @@
-"""kernels/corridor.py against a NumPy reference and hand-worked cases (CPU Warp)."""
+"""kernels/corridor.py and kernels/corridor_tasks.py against a NumPy reference and hand-worked
+cases (CPU Warp)."""
 
 import math
 
@@ -10,7 +11,7 @@ wp.config.quiet = True
 wp.init()
 
 from corridorpush.config import CorridorConfig  # noqa: E402
-from corridorpush.kernels import corridor  # noqa: E402
+from corridorpush.kernels import corridor, corridor_tasks  # noqa: E402
 from corridorpush.state import allocate_sim_arrays  # noqa: E402
 from corridorpush.task_state import allocate_task_arrays  # noqa: E402
 
@@ -351,7 +352,7 @@ def test_reset_corridor_training_matches_numpy():
     mask = np.ones(n, np.int32)
     mask[5] = 0
     cfg = CorridorConfig(goal_tolerance=0.05, random_axis_fraction=0.0)  # the paper's frames
-    corridor.launch_reset_corridor(cfg, 7, sim, task, wp.array(mask, dtype=int, device=DEV))
+    corridor_tasks.launch_reset_corridor(cfg, 7, sim, task, wp.array(mask, dtype=int, device=DEV))
     alphas = []
     for i in range(n):
         if i == 5:
@@ -371,10 +372,10 @@ def test_reset_corridor_training_matches_numpy():
     assert np.ptp(alphas) > 0.3  # alpha is drawn per env, not one value for all
     # reproducible: same seed and counter -> same corridors; another counter -> others
     first = task.corridor.numpy().copy()
-    corridor.launch_reset_corridor(cfg, 7, sim, task, wp.array(mask, dtype=int, device=DEV))
+    corridor_tasks.launch_reset_corridor(cfg, 7, sim, task, wp.array(mask, dtype=int, device=DEV))
     np.testing.assert_array_equal(task.corridor.numpy(), first)
     sim.rng_counter.assign(np.array([1], np.int32))
-    corridor.launch_reset_corridor(cfg, 7, sim, task, wp.array(mask, dtype=int, device=DEV))
+    corridor_tasks.launch_reset_corridor(cfg, 7, sim, task, wp.array(mask, dtype=int, device=DEV))
     assert not np.allclose(task.corridor.numpy()[0], first[0])
 
 
@@ -386,7 +387,7 @@ def test_reset_corridor_random_axis(fraction):
     n = 256
     sim, task, robot, box, goal = training_setup(n, seed=3)
     cfg = CorridorConfig(goal_tolerance=0.05, random_axis_fraction=fraction)
-    corridor.launch_reset_corridor(cfg, 11, sim, task, wp.array(np.ones(n, np.int32), dtype=int,
+    corridor_tasks.launch_reset_corridor(cfg, 11, sim, task, wp.array(np.ones(n, np.int32), dtype=int,
                                                                 device=DEV))
     angles = []
     for i in range(n):
@@ -416,7 +417,7 @@ def test_reset_box_near_final_goal_uses_final_goal():
     set_points(sim, task, np.zeros((1, 4, 2)), [[0, 0]], [[1, 0]], [[0, 0]])
     task.final_goal.assign(np.array([[1.1, 0]], np.float32))
     task.margin_range.assign(np.array([0.5, 0.5], np.float32))
-    corridor.launch_reset_corridor(CorridorConfig(random_axis_fraction=0.0), 0, sim, task,
+    corridor_tasks.launch_reset_corridor(CorridorConfig(random_axis_fraction=0.0), 0, sim, task,
                                    wp.array([1], dtype=int, device=DEV))
     np.testing.assert_array_equal(task.local_goal.numpy()[0], task.final_goal.numpy()[0])
     # d = (1,0); u = (-1, 0, 0.1), v = 0; m = 0.5: u in [-1.5, 0.6], v in [-0.5, 0.5] about (1,0)
@@ -438,7 +439,7 @@ def external_setup():
     task.seq_len.assign(np.array([3, 3], np.int32))
     task.external.assign(np.array([1, 1], np.int32))
     task.final_goal.assign(goals[:, 2])
-    corridor.launch_reset_corridor(CorridorConfig(), 0, sim, task,
+    corridor_tasks.launch_reset_corridor(CorridorConfig(), 0, sim, task,
                                    wp.array([1, 1], dtype=int, device=DEV))
     return sim, task, seq, goals
 
@@ -451,7 +452,7 @@ def test_external_reset_copies_first_corridor_and_advance():
     # env 0 reached, env 1 reached but done (reset this step): only env 0 advances
     task.goal_reached.assign(np.array([1, 1], np.int32))
     task.done.assign(np.array([0, 1], np.int32))
-    corridor.launch_resample_corridor(cfg, 0, sim, task)
+    corridor_tasks.launch_resample_corridor(cfg, 0, sim, task)
     np.testing.assert_array_equal(task.seq_index.numpy(), [1, 0])
     np.testing.assert_array_equal(task.corridor.numpy()[0], seq[0, 1])
     np.testing.assert_array_equal(task.local_goal.numpy()[0], goals[0, 1])
@@ -459,12 +460,12 @@ def test_external_reset_copies_first_corridor_and_advance():
     # env 0 twice more: index 2 (the last), then it stays at 2
     task.done.assign(np.array([0, 0], np.int32))
     task.goal_reached.assign(np.array([1, 0], np.int32))
-    corridor.launch_resample_corridor(cfg, 0, sim, task)
-    corridor.launch_resample_corridor(cfg, 0, sim, task)
+    corridor_tasks.launch_resample_corridor(cfg, 0, sim, task)
+    corridor_tasks.launch_resample_corridor(cfg, 0, sim, task)
     np.testing.assert_array_equal(task.seq_index.numpy(), [2, 0])
     np.testing.assert_array_equal(task.local_goal.numpy()[0], goals[0, 2])
     # a reset returns to corridor 0
-    corridor.launch_reset_corridor(cfg, 0, sim, task, wp.array([1, 0], dtype=int, device=DEV))
+    corridor_tasks.launch_reset_corridor(cfg, 0, sim, task, wp.array([1, 0], dtype=int, device=DEV))
     np.testing.assert_array_equal(task.seq_index.numpy(), [0, 0])
     np.testing.assert_array_equal(task.corridor.numpy()[0], seq[0, 0])
 
@@ -473,7 +474,7 @@ def test_training_resample_rules():
     n = 5
     sim, task, robot, box, goal = training_setup(n, seed=5, zeta=0.0, margin=(0.3, 0.3))
     cfg = CorridorConfig(goal_tolerance=0.25)
-    corridor.launch_reset_corridor(cfg, 0, sim, task, wp.array(np.ones(n, np.int32), dtype=int,
+    corridor_tasks.launch_reset_corridor(cfg, 0, sim, task, wp.array(np.ones(n, np.int32), dtype=int,
                                                                   device=DEV))
     # env 0: reached -> new corridor; env 1: not reached; env 2: reached but done;
     # env 3: the local goal already is the final goal -> kept; env 4: box within tolerance of the
@@ -489,7 +490,7 @@ def test_training_resample_rules():
     task.goal_reached.assign(np.array([1, 0, 1, 1, 1], np.int32))
     task.done.assign(np.array([0, 0, 1, 0, 0], np.int32))
     sim.rng_counter.assign(np.array([9], np.int32))
-    corridor.launch_resample_corridor(cfg, 0, sim, task)
+    corridor_tasks.launch_resample_corridor(cfg, 0, sim, task)
     c, g = task.corridor.numpy(), task.local_goal.numpy()
     assert not np.allclose(c[0], before_c[0])
     for i in (1, 2, 3):
@@ -499,7 +500,7 @@ def test_training_resample_rules():
     # resample_on_reach off: training envs keep their corridor
     before_c = c.copy()
     sim.rng_counter.assign(np.array([10], np.int32))
-    corridor.launch_resample_corridor(CorridorConfig(resample_on_reach=False), 0, sim, task)
+    corridor_tasks.launch_resample_corridor(CorridorConfig(resample_on_reach=False), 0, sim, task)
     np.testing.assert_array_equal(task.corridor.numpy(), before_c)
 
 
@@ -507,7 +508,7 @@ def test_training_resample_rules():
 def test_alpha_follows_zeta(zeta):
     n = 256
     sim, task, robot, box, goal = training_setup(n, seed=6, zeta=zeta)
-    corridor.launch_reset_corridor(CorridorConfig(goal_tolerance=0.01), 3, sim, task,
+    corridor_tasks.launch_reset_corridor(CorridorConfig(goal_tolerance=0.01), 3, sim, task,
                                    wp.array(np.ones(n, np.int32), dtype=int, device=DEV))
     a = np.array([recover_alpha_margin(task, robot, box, goal, i)[0] for i in range(n)])
     lo = 0.5 - zeta
