@@ -155,6 +155,35 @@ def test_cli_evaluate_writes_table_json_plots(tmp_path, monkeypatch):
     assert {t["cell"] for t in trials} == {0, 1, 2, 3}
     pngs = sorted((out / "plots").glob("*.png"))
     assert len(pngs) == 2 * 4 + 1 and all(p.stat().st_size > 10_000 for p in pngs)
+    # the goal-angle breakdown follows Table XI: the oracle arrives in every bin it has trials in
+    assert "**By goal angle**" in table and "| Angle (deg) | full | noc |" in table
+    rows = [ln for ln in table.splitlines() if ln.startswith("| 0-45 ") or ln.startswith("| 135-")]
+    assert len(rows) == 2 and all("100.0 / 100.0" in r or "| - |" in r for r in rows)
+
+
+def test_goal_angles_and_angle_table_hand_worked():
+    import types
+
+    from corridorpush.evaluation import report
+    # robot at the origin, box 1.5 m along +x; goals ahead, to the side, behind, 30 deg off
+    goal = np.array([[3.5, 0.0], [1.5, 2.0], [-1.0, 0.0], [1.5 + math.cos(math.pi / 6),
+                                                            math.sin(math.pi / 6)]])
+    trials = types.SimpleNamespace(robot_pose=np.zeros((4, 3)), box_pos=np.tile([1.5, 0.0], (4, 1)),
+                                   goal=goal)
+    np.testing.assert_allclose(report.goal_angles(trials), [0.0, 90.0, 180.0, 30.0], atol=1e-9)
+    out = types.SimpleNamespace(arrived=np.array([True, True, False, False]),
+                                success=np.array([True, False, False, False]),
+                                first_arrival_time=np.array([4.0, 6.0, np.nan, np.nan]))
+    table = report.angle_table({"m": types.SimpleNamespace(trials=trials, outcomes=out)})
+    # 0-45: the trials at 0 and 30 deg, one arrived (4 s) with success; 90-135: the one at 90
+    # deg, arrived without success; 135-180 holds 180 deg itself; 45-90 is empty
+    assert "| 0-45 | 50.0 / 50.0 / 4.00 (2) |" in table
+    assert "| 45-90 | - |" in table
+    assert "| 90-135 | 100.0 / 0.0 / 6.00 (1) |" in table
+    assert "| 135-180 | 0.0 / 0.0 / - (1) |" in table
+    with pytest.raises(ValueError, match="bins"):
+        report.angle_table({"m": types.SimpleNamespace(trials=trials, outcomes=out)},
+                           bins=(0, 90, 45))
 
 
 def _fake_checkpoint(path, cfg):

@@ -95,6 +95,47 @@ def markdown_table(results: dict[str, list[dict]], compare_paper: bool = False,
     return "\n".join(lines) + "\n"
 
 
+ANGLE_BINS = (0.0, 45.0, 90.0, 135.0, 180.0)
+"""Edges [deg] of the goal-angle breakdown (``angle_table``)."""
+
+
+def goal_angles(trials) -> np.ndarray:
+    """(N,) angle [deg, 0-180] between the robot->box and the box->goal directions of each trial
+    (protocol.TrialSet): 0 = goal straight ahead of the push, 180 = goal behind the box, so that
+    the robot must walk round it."""
+    u = np.asarray(trials.box_pos, float) - np.asarray(trials.robot_pose, float)[:, :2]
+    v = np.asarray(trials.goal, float) - np.asarray(trials.box_pos, float)
+    cos = np.sum(u * v, axis=1) / np.maximum(np.linalg.norm(u, axis=1)
+                                             * np.linalg.norm(v, axis=1), 1e-12)
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+def angle_table(models: dict, bins=ANGLE_BINS) -> str:
+    """Markdown: arrival, success and mean first-arrival time of every model by goal angle
+    (``goal_angles``), all cells pooled; ``models``: {name: harness.EvalResults}."""
+    edges = np.asarray(bins, float)
+    if edges.ndim != 1 or len(edges) < 2 or np.any(np.diff(edges) <= 0) or edges[0] < 0 \
+            or edges[-1] > 180:
+        raise ValueError(f"angle_table: bins = {list(bins)} must rise within [0, 180] deg")
+    lines = ["**By goal angle** (robot->box vs box->goal direction, all cells; entries: "
+             "arrival % / success % / first arrival s, trials)\n",
+             "| Angle (deg) | " + " | ".join(models) + " |", "|" + "---|" * (len(models) + 1)]
+    for k, (lo, hi) in enumerate(zip(edges[:-1], edges[1:])):
+        row = [f"{lo:g}-{hi:g}"]
+        for res in models.values():
+            a, o = goal_angles(res.trials), res.outcomes
+            m = (a >= lo) & ((a < hi) | ((k == len(edges) - 2) & (a <= hi)))
+            if not m.any():
+                row.append("-")
+                continue
+            arr = np.asarray(o.arrived, bool)[m]
+            t = np.asarray(o.first_arrival_time, float)[m][arr]
+            row.append(f"{100 * arr.mean():.1f} / {100 * np.asarray(o.success, bool)[m].mean():.1f}"
+                       f" / {_fmt(float(t.mean()) if len(t) else None, 2)} ({int(m.sum())})")
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def _py(x):
     """NumPy scalars / arrays and non-finite floats to JSON-ready values."""
     if isinstance(x, dict):
@@ -135,11 +176,12 @@ def results_json(models: dict, extra_meta: dict | None = None) -> dict:
 
 def write_reports(out_dir: str | Path, models: dict, compare_paper: bool = False,
                   extra_meta: dict | None = None) -> dict[str, Path]:
-    """Write ``table.md`` and ``results.json`` under ``out_dir``; returns their paths."""
+    """Write ``table.md`` (Table XI, then the goal-angle breakdown) and ``results.json`` under
+    ``out_dir``; returns their paths."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     table = markdown_table({k: r.cells for k, r in models.items()}, compare_paper)
-    (out / "table.md").write_text(table)
+    (out / "table.md").write_text(table + "\n" + angle_table(models))
     (out / "results.json").write_text(json.dumps(results_json(models, extra_meta), indent=1))
     return {"table": out / "table.md", "json": out / "results.json"}
 
