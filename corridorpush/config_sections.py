@@ -241,6 +241,16 @@ class CorridorConfig:
     corridor turned onto the box->goal line (with ``obs.corridor_order = "push"``, which reads a
     turned corridor's vertices in the training order: 31 % as drawn). 0 = the paper's training
     corridors."""
+    walkround_clearance: float = 0.35
+    """Training corridors for a robot that is not yet behind the box also hold the two points of
+    the walk round it [m beyond the box's half size]: the pushing stance behind the box and the
+    pass beside it on the robot's side (kernels/corridor_tasks.py, walkround_points). The
+    paper's corridor (the bounding box of robot, box and sub-goal grown by the margin) is a
+    strip as narrow as twice the margin (0.4 m at level 2) when the goal lies behind the box:
+    no room to walk round a box of up to 0.6 m without leaving it, so the corridor cost teaches
+    the policy not to try, and Table XI (whose corridors have room) fails exactly there
+    (iteration 2231: 1 % arrival with the goal more than 135 degrees off the robot->box line,
+    85 % within 45). 0 = the paper's corridors."""
     goal_tolerance: float = 0.25
     """Box within this planar distance of the local goal counts as reached [m]."""
     resample_on_reach: bool = True
@@ -268,6 +278,7 @@ class CorridorConfig:
         _check_value("corridor.curriculum_momentum", self.curriculum_momentum, 0.0, 1.0)
         _check_value("corridor.corner_fraction", self.corner_fraction, 0.0, 1.0)
         _check_value("corridor.random_axis_fraction", self.random_axis_fraction, 0.0, 1.0)
+        _check_value("corridor.walkround_clearance", self.walkround_clearance, 0.0, 2.0)
 
 
 @dataclass

@@ -33,9 +33,34 @@ def corridor_axis(d: wp.vec2, u_mix: float, u_angle: float, random_fraction: flo
 
 
 @wp.func
+def union_bounds(a: wp.vec4, b: wp.vec4) -> wp.vec4:
+    """Smallest (u_lo, u_hi, v_lo, v_hi) holding both bounds (same origin and direction)."""
+    return wp.vec4(wp.min(a[0], b[0]), wp.max(a[1], b[1]), wp.min(a[2], b[2]), wp.max(a[3], b[3]))
+
+
+@wp.func
+def walkround_points(p_r: wp.vec2, p_obj: wp.vec2, d: wp.vec2, box_half: float,
+                     clearance: float) -> wp.mat22:
+    """The two points a robot that is not yet behind the box passes on its way to push it along
+    d (rows): the pushing stance behind the box, p_obj - s d, and the pass beside it on the
+    robot's side, p_obj + s n (n = +-perp(d) towards the robot, +perp(d) if it is on the line),
+    s = box_half + clearance [m]. A robot already behind the box (its position along d at or
+    below -s) passes nothing: both rows are p_obj."""
+    s = box_half + clearance
+    if wp.dot(p_r - p_obj, d) <= -s:
+        return wp.mat22(p_obj[0], p_obj[1], p_obj[0], p_obj[1])
+    n = perp(d)
+    if wp.dot(p_r - p_obj, n) < 0.0:
+        n = -n
+    st = p_obj - s * d
+    ps = p_obj + s * n
+    return wp.mat22(st[0], st[1], ps[0], ps[1])
+
+
+@wp.func
 def store_training_corridor(env: int, u_alpha: float, u_margin: float, u_mix: float,
                             u_angle: float, random_axis_fraction: float, goal_tolerance: float,
-                            p_r: wp.vec2,
+                            box_half: float, walkround_clearance: float, p_r: wp.vec2,
                             p_obj: wp.vec2, p_goal: wp.vec2, zeta: float, margin_lo: float,
                             margin_hi: float, corridor_out: wp.array2d(dtype=wp.vec2),
                             local_goal_out: wp.array(dtype=wp.vec2),
@@ -43,7 +68,10 @@ def store_training_corridor(env: int, u_alpha: float, u_margin: float, u_mix: fl
                             seq_goals_out: wp.array2d(dtype=wp.vec2)) -> int:
     """alpha and m from the uniforms u_alpha, u_margin in [0, 1); build the corridor of
     (p_r, p_obj, p_s) in the frame of corridor_axis (u_mix, u_angle: uniforms) and write it as the
-    active corridor and as sequence slot 0 with its sub-goal.
+    active corridor and as sequence slot 0 with its sub-goal. With walkround_clearance > 0 the
+    bounding box also holds walkround_points (the stance behind the box and the pass beside it):
+    the corridor then admits the path a robot that is not behind the box must take
+    (CorridorConfig.walkround_clearance).
     A box already within goal_tolerance of the final goal gets p_s = p_goal (alpha = 1: the final
     goal is the local goal). Returns 0 (the sequence index)."""
     alpha = task_sampling.alpha_from_uniform(u_alpha, zeta)
@@ -51,8 +79,13 @@ def store_training_corridor(env: int, u_alpha: float, u_margin: float, u_mix: fl
     p_s = subgoal(p_obj, p_goal, alpha)
     if wp.length(p_goal - p_obj) <= goal_tolerance:
         p_s = p_goal
-    d = corridor_axis(push_direction(p_r, p_obj, p_goal), u_mix, u_angle, random_axis_fraction)
+    d_push = push_direction(p_r, p_obj, p_goal)
+    d = corridor_axis(d_push, u_mix, u_angle, random_axis_fraction)
     b = corridor_bounds(p_r, p_obj, p_s, d, m)
+    if walkround_clearance > 0.0:
+        w = walkround_points(p_r, p_obj, d_push, box_half, walkround_clearance)
+        b = union_bounds(b, corridor_bounds(wp.vec2(w[0, 0], w[0, 1]), p_obj,
+                                            wp.vec2(w[1, 0], w[1, 1]), d, m))
     for i in range(4):
         v = corridor_vertex(p_obj, d, b, i)
         corridor_out[env, i] = v
@@ -64,12 +97,6 @@ def store_training_corridor(env: int, u_alpha: float, u_margin: float, u_mix: fl
 
 CORNER_STANCE = wp.constant(0.6)
 """Corner tasks: the robot's pushing stance behind the box at the turn, beyond its half size [m]."""
-
-
-@wp.func
-def union_bounds(a: wp.vec4, b: wp.vec4) -> wp.vec4:
-    """Smallest (u_lo, u_hi, v_lo, v_hi) holding both bounds (same origin and direction)."""
-    return wp.vec4(wp.min(a[0], b[0]), wp.max(a[1], b[1]), wp.min(a[2], b[2]), wp.max(a[3], b[3]))
 
 
 @wp.func
@@ -127,6 +154,7 @@ def reset_corridor(
     goal_tolerance: float,
     corner_fraction: float,
     random_axis_fraction: float,
+    walkround_clearance: float,
     # Data in:
     rng_counter: wp.array(dtype=int),
     env_mask: wp.array(dtype=int),
@@ -176,6 +204,7 @@ def reset_corridor(
     u_angle = wp.randf(state)
     seq_index_out[env] = store_training_corridor(
         env, u_alpha, u_margin, u_mix, u_angle, random_axis_fraction, goal_tolerance,
+        0.5 * wp.max(box_size[env][0], box_size[env][1]), walkround_clearance,
         xy(base_pos[env]), xy(box_pos[env]), final_goal[env], zeta[0], margin_range[0],
         margin_range[1], corridor_out, local_goal_out, seq_vertices_out, seq_goals_out)
     seq_len_out[env] = 1
@@ -188,6 +217,7 @@ def resample_corridor(
     goal_tolerance: float,
     resample_on_reach: int,
     random_axis_fraction: float,
+    walkround_clearance: float,
     # Data in:
     rng_counter: wp.array(dtype=int),
     goal_reached: wp.array(dtype=int),
@@ -196,6 +226,7 @@ def resample_corridor(
     seq_len: wp.array(dtype=int),
     base_pos: wp.array(dtype=wp.vec3),
     box_pos: wp.array(dtype=wp.vec3),
+    box_size: wp.array(dtype=wp.vec3),
     final_goal: wp.array(dtype=wp.vec2),
     zeta: wp.array(dtype=float),
     margin_range: wp.array(dtype=float),
@@ -233,6 +264,7 @@ def resample_corridor(
     u_angle = wp.randf(state)
     seq_index_out[env] = store_training_corridor(
         env, u_alpha, u_margin, u_mix, u_angle, random_axis_fraction, goal_tolerance,
+        0.5 * wp.max(box_size[env][0], box_size[env][1]), walkround_clearance,
         xy(base_pos[env]), xy(box_pos[env]), final_goal[env], zeta[0], margin_range[0],
         margin_range[1], corridor_out, local_goal_out, seq_vertices_out, seq_goals_out)
 
@@ -242,7 +274,8 @@ def launch_reset_corridor(cfg: CorridorConfig, seed: int, sim, task, env_mask: w
     wp.launch(reset_corridor, dim=task.corridor.shape[0],
               inputs=[task_sampling.salted_seed(seed, task_sampling.SALT_RESET_CORRIDOR),
                       float(cfg.goal_tolerance), float(cfg.corner_fraction),
-                      float(cfg.random_axis_fraction), sim.rng_counter,
+                      float(cfg.random_axis_fraction), float(cfg.walkround_clearance),
+                      sim.rng_counter,
                       env_mask, task.external, sim.base_pos, sim.box_pos, sim.box_size,
                       task.zeta, task.margin_range],
               outputs=[task.final_goal, task.seq_vertices, task.seq_goals, task.seq_len,
@@ -255,8 +288,10 @@ def launch_resample_corridor(cfg: CorridorConfig, seed: int, sim, task) -> None:
     wp.launch(resample_corridor, dim=task.corridor.shape[0],
               inputs=[task_sampling.salted_seed(seed, task_sampling.SALT_RESAMPLE_CORRIDOR),
                       float(cfg.goal_tolerance), int(bool(cfg.resample_on_reach)),
-                      float(cfg.random_axis_fraction), sim.rng_counter, task.goal_reached,
-                      task.done, task.external, task.seq_len, sim.base_pos, sim.box_pos, task.final_goal, task.zeta, task.margin_range],
+                      float(cfg.random_axis_fraction), float(cfg.walkround_clearance),
+                      sim.rng_counter, task.goal_reached, task.done, task.external, task.seq_len,
+                      sim.base_pos, sim.box_pos, sim.box_size, task.final_goal, task.zeta,
+                      task.margin_range],
               outputs=[task.seq_vertices, task.seq_goals, task.seq_index, task.corridor,
                        task.local_goal],
               device=task.corridor.device)

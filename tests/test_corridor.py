@@ -351,7 +351,8 @@ def test_reset_corridor_training_matches_numpy():
     sim, task, robot, box, goal = training_setup(n)
     mask = np.ones(n, np.int32)
     mask[5] = 0
-    cfg = CorridorConfig(goal_tolerance=0.05, random_axis_fraction=0.0)  # the paper's frames
+    cfg = CorridorConfig(goal_tolerance=0.05, random_axis_fraction=0.0,
+                         walkround_clearance=0.0)  # the paper's corridors
     corridor_tasks.launch_reset_corridor(cfg, 7, sim, task, wp.array(mask, dtype=int, device=DEV))
     alphas = []
     for i in range(n):
@@ -386,7 +387,8 @@ def test_reset_corridor_random_axis(fraction):
     the others follow the push direction d exactly."""
     n = 256
     sim, task, robot, box, goal = training_setup(n, seed=3)
-    cfg = CorridorConfig(goal_tolerance=0.05, random_axis_fraction=fraction)
+    cfg = CorridorConfig(goal_tolerance=0.05, random_axis_fraction=fraction,
+                         walkround_clearance=0.0)
     corridor_tasks.launch_reset_corridor(cfg, 11, sim, task, wp.array(np.ones(n, np.int32), dtype=int,
                                                                 device=DEV))
     angles = []
@@ -417,7 +419,8 @@ def test_reset_box_near_final_goal_uses_final_goal():
     set_points(sim, task, np.zeros((1, 4, 2)), [[0, 0]], [[1, 0]], [[0, 0]])
     task.final_goal.assign(np.array([[1.1, 0]], np.float32))
     task.margin_range.assign(np.array([0.5, 0.5], np.float32))
-    corridor_tasks.launch_reset_corridor(CorridorConfig(random_axis_fraction=0.0), 0, sim, task,
+    corridor_tasks.launch_reset_corridor(CorridorConfig(random_axis_fraction=0.0,
+                                                        walkround_clearance=0.0), 0, sim, task,
                                    wp.array([1], dtype=int, device=DEV))
     np.testing.assert_array_equal(task.local_goal.numpy()[0], task.final_goal.numpy()[0])
     # d = (1,0); u = (-1, 0, 0.1), v = 0; m = 0.5: u in [-1.5, 0.6], v in [-0.5, 0.5] about (1,0)
@@ -586,3 +589,67 @@ def test_push_order_degenerate_directions():
         want, _ = order_by_push([base], [r], [b], [g])
         np.testing.assert_allclose(push_order(base, np.array(r), np.array(b), np.array(g)),
                                    want[0], atol=TOL)
+
+
+# ------------------------------------------------------------------------- room to walk round
+def walkround_reset(robot, box, goal, box_edge=0.4, clearance=0.35, margin=0.3, seed=0):
+    n = len(robot)
+    sim, task = arrays(n)
+    set_points(sim, task, np.zeros((n, 4, 2)), robot, box, np.zeros((n, 2)))
+    sim.box_size.assign(np.full((n, 3), box_edge, np.float32))
+    task.final_goal.assign(np.asarray(goal, np.float32))
+    task.zeta.assign(np.array([0.0], np.float32))
+    task.margin_range.assign(np.array([margin, margin], np.float32))
+    cfg = CorridorConfig(goal_tolerance=0.05, random_axis_fraction=0.0,
+                         walkround_clearance=clearance)
+    corridor_tasks.launch_reset_corridor(cfg, seed, sim, task,
+                                         wp.array(np.ones(n, np.int32), dtype=int, device=DEV))
+    return task.corridor.numpy().astype(float), task.local_goal.numpy().astype(float)
+
+
+def test_walkround_hand_worked():
+    # robot (0,0), box (1,0), goal (-1,0): the goal lies behind the box, the robot stands on the
+    # goal side. d = (-1, 0); s = 0.2 + 0.35 = 0.55: stance (1.55, 0), pass (1, -0.55) (n =
+    # perp(d) = (0, -1): the robot is on the line). About the box in the (d, perp d) frame:
+    # u in [-0.55, max(1, 2 alpha)] and v in [0, 0.55], grown by 0.3: world x from
+    # 1 - (max(1, 2 alpha) + 0.3) to 1.85, y from -0.85 to 0.3.
+    c, lg = walkround_reset([[0.0, 0.0]], [[1.0, 0.0]], [[-1.0, 0.0]])
+    alpha = (1.0 - lg[0, 0]) / 2.0
+    far = 1.0 - (max(1.0, 2.0 * alpha) + 0.3)
+    np.testing.assert_allclose(c[0], [[1.85, 0.3], [far, 0.3], [far, -0.85], [1.85, -0.85]],
+                               atol=TOL)
+    # the paper's corridor: a strip 0.6 m wide, the stance and the pass outside it
+    c0, _ = walkround_reset([[0.0, 0.0]], [[1.0, 0.0]], [[-1.0, 0.0]], clearance=0.0)
+    np.testing.assert_allclose(c0[0], [[1.3, 0.3], [far, 0.3], [far, -0.3], [1.3, -0.3]],
+                               atol=TOL)
+    assert np_edge_dist(c0[0], np.array([[1.55, 0.0], [1.0, -0.55]])).max(axis=1).min() > 0
+    # a robot already behind the box (goal ahead): the corridor is the paper's
+    c1, lg1 = walkround_reset([[0.0, 0.0]], [[1.0, 0.0]], [[3.0, 0.0]])
+    d = np.array([1.0, 0.0])
+    np.testing.assert_allclose(c1[0], np_corridor(np.zeros(2), np.array([1.0, 0.0]), lg1[0], d,
+                                                  0.3), atol=TOL)
+    with pytest.raises(ValueError, match="corridor.walkround_clearance"):
+        CorridorConfig(walkround_clearance=-0.1).validate()
+
+
+def test_walkround_corridors_hold_the_path_round_the_box():
+    rng = np.random.default_rng(8)
+    n = 128
+    robot, box, goal = (rng.uniform(-3, 3, (n, 2)) for _ in range(3))
+    c, lg = walkround_reset(robot, box, goal, box_edge=0.5)
+    c0, _ = walkround_reset(robot, box, goal, box_edge=0.5, clearance=0.0)
+    s = 0.25 + 0.35
+    grew = 0
+    for i in range(n):
+        d = np_push_direction(robot[i], box[i], goal[i])
+        n_side = np.array([-d[1], d[0]])
+        if (robot[i] - box[i]) @ n_side < 0:
+            n_side = -n_side
+        pts = [robot[i], box[i], lg[i]]
+        if (robot[i] - box[i]) @ d > -s:                 # not yet behind: the walk round
+            pts += [box[i] - s * d, box[i] + s * n_side]
+        assert np_edge_dist(c[i], np.array(pts)).max() <= TOL
+        # the paper's corridor lies inside this one (every vertex of it is inside)
+        assert np_edge_dist(c[i], c0[i]).max() <= TOL
+        grew += not np.allclose(c[i], c0[i], atol=TOL)
+    assert 0.2 * n < grew < n
