@@ -247,10 +247,11 @@ class CorridorConfig:
     pass beside it on the robot's side (kernels/corridor_tasks.py, walkround_points). The
     paper's corridor (the bounding box of robot, box and sub-goal grown by the margin) is a
     strip as narrow as twice the margin (0.4 m at level 2) when the goal lies behind the box:
-    no room to walk round a box of up to 0.6 m without leaving it, so the corridor cost teaches
-    the policy not to try, and Table XI (whose corridors have room) fails exactly there
-    (iteration 2231: 1 % arrival with the goal more than 135 degrees off the robot->box line,
-    85 % within 45). 0 = the paper's corridors."""
+    no room to walk round a box of up to 0.6 m without leaving it, so every walk round costs
+    corridor violations. Table XI (whose corridors have room) fails exactly there: iteration
+    2231 (trained on such goals in such strips) arrives in 1 % of the trials with the goal more
+    than 135 degrees off the robot->box line, iteration 863 (never trained on them) in 6 %,
+    2231 in 85 % within 45 degrees. 0 = the paper's corridors."""
     goal_tolerance: float = 0.25
     """Box within this planar distance of the local goal counts as reached [m]."""
     resample_on_reach: bool = True
