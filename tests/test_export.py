@@ -89,6 +89,15 @@ def test_contract_json_round_trip_and_strict_keys(tmp_path):
     del d["obs_dim"]
     with pytest.raises(ValueError, match="missing keys"):
         export.PolicyContract.from_dict(d)
+    # the vertex order: "push" from today's config; a contract written before the field existed
+    # reads "given" (its policy saw the corridor as listed); anything else is refused
+    assert c.corridor_order == "push"
+    d = c.to_dict()
+    del d["corridor_order"]
+    assert export.PolicyContract.from_dict(d).corridor_order == "given"
+    d["corridor_order"] = "sorted"
+    with pytest.raises(ValueError, match="corridor_order 'sorted'; allowed: 'push', 'given'"):
+        export.PolicyContract.from_dict(d).validate()
 
 
 def _edit_json(folder, **changes):

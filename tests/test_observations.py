@@ -290,3 +290,6 @@ def test_bad_input_raises():
         obs.launch_clear_history(task, wp.zeros(2, dtype=wp.float32, device="cpu"))
     with pytest.raises(ValueError, match="obs.noise_level"):
         obs.prepare(_cfg(noise_level=-1.0), "cpu")
+    from corridorpush.config import ObservationConfig
+    with pytest.raises(ValueError, match="obs.corridor_order = 'first'.*allowed: 'push', 'given'"):
+        ObservationConfig(corridor_order="first").validate()
