@@ -17,6 +17,9 @@
 #   SETS="k=v ..."    extra --set overrides of a new run
 #   RUN_NAME=x        train into /tmp/runs/x instead (e.g. a variant seeded with
 #                     RESUME_FROM=/tmp/runs/full/model_latest.pt)
+#   SNAPSHOTS=6       bring back up to this many actor-only snapshots (about 2 MB each) of the
+#                     checkpoints this command wrote, as <run>_snapshots.tgz, for
+#                     bench/snapshot_curve.py (Table XI success against training minutes); 0: none
 #   EVAL="full noc"   Table XI for these runs (216 trials per cell), PLAY=1 the missions (Full)
 #   PACK_CACHE=1      bring Warp's kernel cache back in parts (carry them as .warpcache_a, ... next time,
 #                     in staging calls that run bench/stage_carry.sh)
@@ -93,6 +96,7 @@ if [ -n "$PRESET" ]; then
     [ -n "${RESUME_FROM:-}" ] && args+=(--resume "$RESUME_FROM")
     for kv in ${SETS:-} $(cat /tmp/train_sets 2>/dev/null) sim.terrain.kind=\"$TERRAIN\"; do args+=(--set "$kv"); done
   fi
+  touch /tmp/stamp_train_$NAME; sleep 1     # checkpoints newer than this are this command's
   budget=$(( CMD_S - $(elapsed) - post ))
   echo "train $PRESET for $budget s: ${args[*]}" | tee -a "$SUM"
   python3 -m corridorpush train "${args[@]}" --time-limit-s "$budget" >> /tmp/logs/train_$NAME.log 2>&1
@@ -111,6 +115,23 @@ ck["env"], ck["algorithm"], ck["policy_only"] = {}, {}, True
 torch.save(ck, sys.argv[2])
 PY
   split -b 15m -d /tmp/${NAME}_learner.pt "$OUT/${NAME}_learner.pt.part"
+  if [ "${SNAPSHOTS:-6}" -gt 0 ]; then
+    rm -rf /tmp/snap_$NAME && mkdir -p /tmp/snap_$NAME
+    python3 - "$RUN" /tmp/stamp_train_$NAME "${SNAPSHOTS:-6}" /tmp/snap_$NAME <<'PY'
+import os, re, sys, torch
+from pathlib import Path
+from corridorpush.learn.checkpoint import actor_snapshot
+run, stamp, k, dest = Path(sys.argv[1]), os.path.getmtime(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
+files = sorted((f for f in run.glob("model_*.pt") if re.fullmatch(r"model_\d+\.pt", f.name)
+                and f.stat().st_mtime > stamp), key=lambda f: int(f.stem.split("_")[1]))
+pick = [files[round(i * (len(files) - 1) / max(k - 1, 1))] for i in range(min(k, len(files)))]
+for f in dict.fromkeys(pick):
+    torch.save(actor_snapshot(torch.load(f, map_location="cpu", weights_only=False)),
+               f"{dest}/{run.name}_{f.stem}.pt")
+print(f"snapshots: {len(set(pick))} of {len(files)} checkpoints")
+PY
+    tar -C /tmp/snap_$NAME -czf "$OUT/${NAME}_snapshots.tgz" . 2>/dev/null
+  fi
 fi
 
 ck=()

@@ -93,3 +93,44 @@ def test_task_probe_cpu(tmp_path):
         mod.main(["--envs", "0"])
     with pytest.raises(ValueError, match="corridor.corner_fraction"):
         mod.main(["--envs", "1", "--corner-fraction", "2", "--episode-s", "0.1"])
+
+
+def test_actor_snapshot_and_snapshot_curve(tmp_path):
+    """learn.checkpoint.actor_snapshot keeps what the evaluation needs (same actions, about 2 MB
+    instead of 4-12); bench/snapshot_curve.py reads snapshots from a .tgz and a plain file and
+    writes one row per snapshot, ordered by iteration; bad input names the parameter."""
+    import tarfile
+
+    import torch
+
+    from corridorpush.learn.checkpoint import actor_snapshot, load_policy, pretrained_path
+    src = pretrained_path("full")
+    ck = torch.load(src, map_location="cpu", weights_only=False)
+    snap = actor_snapshot(ck)
+    torch.save(snap, tmp_path / "full_it.pt")
+    assert (tmp_path / "full_it.pt").stat().st_size < 0.6 * src.stat().st_size
+    assert snap["actor_only"] and not any(k.startswith("critic.") for k in snap["policy"])
+    x = torch.randn(3, 690)
+    assert torch.equal(load_policy(tmp_path / "full_it.pt")(x), load_policy(src)(x))
+    with tarfile.open(tmp_path / "s.tgz", "w:gz") as tf:
+        tf.add(tmp_path / "full_it.pt", arcname="full_it.pt")
+    spec = importlib.util.spec_from_file_location("snapshot_curve",
+                                                  ROOT / "bench" / "snapshot_curve.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    out = tmp_path / "curve"
+    assert mod.main(["--snapshots", str(tmp_path / "s.tgz"), str(src), "--trials", "1",
+                     "--sizes", "0.3", "--levels", "1", "--episode-s", "0.5",
+                     "--out", str(out)]) == 0
+    rows = json.loads((out / "curve.json").read_text())["rows"]
+    assert len(rows) == 2 and all(r["iteration"] == ck["iteration"] for r in rows)
+    assert all(0.0 <= r["success_rate"] <= 100.0 and r["n"] == 1 for r in rows)
+    assert abs(rows[0]["minutes"] - ck["counters"]["wall_time"] / 60) < 1e-6
+    assert (out / "curve.png").stat().st_size > 5000 and "| iteration |" in \
+        (out / "curve.md").read_text()
+    with pytest.raises(SystemExit, match="--trials"):
+        mod.main(["--snapshots", str(src), "--trials", "0", "--out", str(out)])
+    with pytest.raises(SystemExit, match="--snapshots"):
+        mod.main(["--snapshots", str(tmp_path / "missing.pt"), "--out", str(out)])
+    with pytest.raises(ValueError, match="actor_snapshot"):
+        actor_snapshot({"policy": {}})

@@ -136,6 +136,20 @@ def _policy_from(ckpt: dict, device) -> InferencePolicy:
     return policy
 
 
+def actor_snapshot(ckpt: dict) -> dict:
+    """A small copy of a learner checkpoint that :func:`load_policy` and the evaluation read:
+    the actor's weights, the actor normaliser, configs, dims, iteration and counters (env steps,
+    wall time); critics, optimiser, env state, RNGs and observation are left out (about 2 MB
+    instead of 12 at Table I's sizes). ``policy_only`` and ``actor_only`` are set."""
+    missing = [k for k in REQUIRED_KEYS if k not in ckpt]
+    if missing:
+        raise ValueError(f"actor_snapshot: the checkpoint lacks {', '.join(missing)}")
+    counters = {k: v for k, v in dict(ckpt["counters"] or {}).items() if k != "stats"}
+    return dict(ckpt, policy={k: v for k, v in ckpt["policy"].items() if k.startswith("actor.")},
+                cost_critic={}, critic_normalizer=None, algorithm={}, env={}, rng={}, obs=None,
+                counters=counters, policy_only=True, actor_only=True)
+
+
 PRETRAINED = ("full",)
 """Policies shipped in the package (corridorpush/policies/<name>.pt, described in <name>.json)."""
 
