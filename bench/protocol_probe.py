@@ -11,7 +11,10 @@ tasks (same seed, same random draws):
 * ``goal+axis``: both.
 
 Prints arrival, success, first-arrival time, time outside the corridor and falls per variant and
-writes ``probe.json`` / ``probe.md`` under ``--out``. Runs on CPU or GPU (``--device``).
+writes ``probe.json`` / ``probe.md`` under ``--out``. Runs on CPU or GPU (``--device``) with
+Table XI's config (the checkpoint's, pushes and disturbance forces off, mixed terrain;
+``--override`` changes any field, e.g. ``obs.corridor_order=given``). Before session 4's fix it
+ran with the checkpoint's training config, pushes and forces on.
 """
 
 from __future__ import annotations
@@ -39,19 +42,24 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--episode-s", type=float, default=None, help="episode length [s] (default: "
                    "the config's, 20 s)")
+    p.add_argument("--override", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="SimConfig overrides, e.g. obs.corridor_order=given")
     p.add_argument("--out", default=None)
     args = p.parse_args(argv)
     if not (0.0 < args.goal_bearing <= math.pi):
         raise SystemExit(f"--goal-bearing {args.goal_bearing}: allowed range (0, pi]")
     import warp as wp
     wp.config.quiet = True
+    from corridorpush.config import apply_overrides
     from corridorpush.evaluation import harness
-
     from corridorpush.learn.checkpoint import pretrained_path
 
     ck = args.checkpoint or str(pretrained_path("full"))
     policy = harness.checkpoint_policy(ck, args.device)
-    cfg = harness.checkpoint_config(ck) or harness.eval_config()
+    # the evaluation config of Table XI: the checkpoint's, pushes and disturbance forces off,
+    # mixed terrain (harness.eval_config, as `corridorpush evaluate` runs it)
+    cfg = harness.eval_config(harness.checkpoint_config(ck) or "full")
+    apply_overrides(cfg, args.override)
     rows = []
     for name in args.variants:
         kw = {k: (args.goal_bearing if v is None else v) for k, v in VARIANTS[name].items()}

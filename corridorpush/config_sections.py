@@ -237,9 +237,9 @@ class CorridorConfig:
     instead of following the push direction d (section III-B aligns them with d): the bounding
     box of robot, box and sub-goal in that frame, grown by the margin. Table XI's corridors are
     randomly oriented; on a Table XI cell (Size 0.4, Level 1, 32 trials, CPU) iteration 863,
-    trained on aligned corridors only, arrived in 3 % of the trials as drawn and in 47 % with each
+    trained on aligned corridors only, arrived in 6 % of the trials as drawn and in 56 % with each
     corridor turned onto the box->goal line (with ``obs.corridor_order = "push"``, which reads a
-    turned corridor's vertices in the training order: 31 % as drawn). 0 = the paper's training
+    turned corridor's vertices in the training order: 38 % as drawn). 0 = the paper's training
     corridors."""
     walkround_clearance: float = 0.35
     """Training corridors for a robot that is not yet behind the box also hold the two points of

@@ -78,6 +78,33 @@ def test_protocol_probe_cpu(tmp_path):
         mod.main(["--goal-bearing", "0"])
 
 
+def test_probes_run_the_evaluation_config(tmp_path, monkeypatch):
+    """protocol_probe and snapshot_curve evaluate under Table XI's config (pushes and forces
+    off, mixed terrain), not the checkpoint's training config; --override reaches the config."""
+    from corridorpush.evaluation import harness
+    seen = []
+
+    def fake_evaluate(policy, cfg, **kw):
+        seen.append(cfg)
+        raise RuntimeError("stop here")
+
+    monkeypatch.setattr(harness, "evaluate", fake_evaluate)
+    for script, argv in (("protocol_probe", ["--variants", "paper", "--override",
+                                             "obs.corridor_order=given"]),
+                         ("snapshot_curve", ["--snapshots", str(ROOT / "corridorpush" / "policies"
+                                                                / "full.pt"),
+                                             "--out", str(tmp_path)])):
+        spec = importlib.util.spec_from_file_location(script, ROOT / "bench" / f"{script}.py")
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        with pytest.raises(RuntimeError, match="stop here"):
+            mod.main(argv)
+    for cfg in seen:
+        assert cfg.rand.push_velocity == (0.0, 0.0) and cfg.rand.disturbance_force == (0.0, 0.0)
+        assert cfg.terrain.kind == "mixed" and cfg.solver_iterations == 10   # the checkpoint's
+    assert seen[0].obs.corridor_order == "given" and seen[1].obs.corridor_order == "push"
+
+
 def test_task_probe_cpu(tmp_path):
     """bench/task_probe.py: the shipped policy on straight and L-shaped training tasks (2 envs,
     1 s); the counts are bounded by the env count; bad input names the parameter."""
