@@ -121,7 +121,8 @@ PY
 import os, re, sys, torch
 from pathlib import Path
 from corridorpush.learn.checkpoint import actor_snapshot
-run, stamp, k, dest = Path(sys.argv[1]), os.path.getmtime(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
+run, stamp = Path(sys.argv[1]), os.path.getmtime(sys.argv[2])
+k, dest = int(sys.argv[3]), sys.argv[4]
 files = sorted((f for f in run.glob("model_*.pt") if re.fullmatch(r"model_\d+\.pt", f.name)
                 and f.stat().st_mtime > stamp), key=lambda f: int(f.stem.split("_")[1]))
 pick = [files[round(i * (len(files) - 1) / max(k - 1, 1))] for i in range(min(k, len(files)))]

@@ -154,7 +154,8 @@ class TaskLayer:
         corridor (drawn for training envs, copied for external ones), history cleared, episode
         sums zeroed."""
         self._rng_counter = sim.rng_counter
-        corridor_tasks.launch_reset_corridor(self.cfg.corridor, self.seed, sim, self.arrays, env_mask)
+        corridor_tasks.launch_reset_corridor(self.cfg.corridor, self.seed, sim, self.arrays,
+                                             env_mask)
         wp.launch(clear_episode_sums, dim=self.arrays.episode_sums.shape, inputs=[env_mask],
                   outputs=[self.arrays.episode_sums], device=self.device)
         observations.launch_clear_history(self.arrays, env_mask)

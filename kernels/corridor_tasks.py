@@ -107,7 +107,8 @@ def store_corner_task(env: int, u_l1: float, u_l2: float, u_side: float, m: floa
                       local_goal_out: wp.array(dtype=wp.vec2),
                       seq_vertices_out: wp.array3d(dtype=wp.vec2),
                       seq_goals_out: wp.array2d(dtype=wp.vec2)) -> int:
-    """A perpendicular-turn training task (the paper's failure case, CorridorConfig.corner_fraction):
+    """A perpendicular-turn training task (the paper's failure case, CorridorConfig
+    .corner_fraction):
     push on along d0 = unit(p_obj - p_r) for L1 ~ U[0.8, 1.6] m to the turn c, then along
     n = +-perp(d0) for L2 ~ U[0.8, 2.0] m to the final goal g. Corridor 0 holds robot, box and c
     (local goal c); corridor 1 holds c, g, the robot behind the box at the turn (c - d0 s) and the

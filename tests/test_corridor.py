@@ -389,8 +389,8 @@ def test_reset_corridor_random_axis(fraction):
     sim, task, robot, box, goal = training_setup(n, seed=3)
     cfg = CorridorConfig(goal_tolerance=0.05, random_axis_fraction=fraction,
                          walkround_clearance=0.0)
-    corridor_tasks.launch_reset_corridor(cfg, 11, sim, task, wp.array(np.ones(n, np.int32), dtype=int,
-                                                                device=DEV))
+    ones = wp.array(np.ones(n, np.int32), dtype=int, device=DEV)
+    corridor_tasks.launch_reset_corridor(cfg, 11, sim, task, ones)
     angles = []
     for i in range(n):
         alpha, m, lg, c = recover_alpha_margin(task, robot, box, goal, i)
@@ -419,9 +419,8 @@ def test_reset_box_near_final_goal_uses_final_goal():
     set_points(sim, task, np.zeros((1, 4, 2)), [[0, 0]], [[1, 0]], [[0, 0]])
     task.final_goal.assign(np.array([[1.1, 0]], np.float32))
     task.margin_range.assign(np.array([0.5, 0.5], np.float32))
-    corridor_tasks.launch_reset_corridor(CorridorConfig(random_axis_fraction=0.0,
-                                                        walkround_clearance=0.0), 0, sim, task,
-                                   wp.array([1], dtype=int, device=DEV))
+    cfg = CorridorConfig(random_axis_fraction=0.0, walkround_clearance=0.0)
+    corridor_tasks.launch_reset_corridor(cfg, 0, sim, task, wp.array([1], dtype=int, device=DEV))
     np.testing.assert_array_equal(task.local_goal.numpy()[0], task.final_goal.numpy()[0])
     # d = (1,0); u = (-1, 0, 0.1), v = 0; m = 0.5: u in [-1.5, 0.6], v in [-0.5, 0.5] about (1,0)
     np.testing.assert_allclose(task.corridor.numpy()[0],
@@ -443,7 +442,7 @@ def external_setup():
     task.external.assign(np.array([1, 1], np.int32))
     task.final_goal.assign(goals[:, 2])
     corridor_tasks.launch_reset_corridor(CorridorConfig(), 0, sim, task,
-                                   wp.array([1, 1], dtype=int, device=DEV))
+                                         wp.array([1, 1], dtype=int, device=DEV))
     return sim, task, seq, goals
 
 
@@ -477,8 +476,8 @@ def test_training_resample_rules():
     n = 5
     sim, task, robot, box, goal = training_setup(n, seed=5, zeta=0.0, margin=(0.3, 0.3))
     cfg = CorridorConfig(goal_tolerance=0.25)
-    corridor_tasks.launch_reset_corridor(cfg, 0, sim, task, wp.array(np.ones(n, np.int32), dtype=int,
-                                                                  device=DEV))
+    ones = wp.array(np.ones(n, np.int32), dtype=int, device=DEV)
+    corridor_tasks.launch_reset_corridor(cfg, 0, sim, task, ones)
     # env 0: reached -> new corridor; env 1: not reached; env 2: reached but done;
     # env 3: the local goal already is the final goal -> kept; env 4: box within tolerance of the
     # final goal -> the new local goal is the final goal
@@ -512,7 +511,7 @@ def test_alpha_follows_zeta(zeta):
     n = 256
     sim, task, robot, box, goal = training_setup(n, seed=6, zeta=zeta)
     corridor_tasks.launch_reset_corridor(CorridorConfig(goal_tolerance=0.01), 3, sim, task,
-                                   wp.array(np.ones(n, np.int32), dtype=int, device=DEV))
+                                         wp.array(np.ones(n, np.int32), dtype=int, device=DEV))
     a = np.array([recover_alpha_margin(task, robot, box, goal, i)[0] for i in range(n)])
     lo = 0.5 - zeta
     assert a.min() >= lo - TOL and a.max() <= 1 + TOL

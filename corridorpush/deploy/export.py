@@ -388,8 +388,8 @@ def load_exported(path: str | Path, backend: str = "auto", num_threads: int = 1)
         raise ValueError(f"{fpath} carries no embedded contract ({CONTRACT_KEY}); re-export it")
     emb = PolicyContract.from_dict(json.loads(embedded))
     for key in ("obs_dim", "frame_dim", "history_length", "terms", "action_dim", "joint_names",
-                "sdk_to_model", "default_joint_pos", "action_scales", "corridor_obs", "corridor_order",
-                "obs_clip"):
+                "sdk_to_model", "default_joint_pos", "action_scales", "corridor_obs",
+                "corridor_order", "obs_clip"):
         if getattr(emb, key) != getattr(contract, key):
             raise ValueError(f"{fpath} was exported with {key} = {getattr(emb, key)!r} but {cpath} "
                              f"says {getattr(contract, key)!r}: policy and contract do not match")

@@ -349,7 +349,7 @@ def push_order(corridor: np.ndarray, p_r: np.ndarray, p_o: np.ndarray,
     """The corridor (4, 2) with its CCW order rotated so that edge 0 is the edge whose outward
     normal is closest to the right of the push direction d = unit(p_g - p_o) (unit(p_o - p_r) if
     the box is at the goal, +x if the robot is there too), first such edge on ties:
-    ``ObservationConfig.corridor_order = "push"``, as kernels/corridor.py's order_corridor_by_push."""
+    ``ObservationConfig.corridor_order = "push"``, as kernels/corridor.py orders it."""
     d = p_g - p_o
     if np.linalg.norm(d) <= 1e-6:
         d = p_o - p_r
