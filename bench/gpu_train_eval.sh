@@ -44,6 +44,7 @@ OUT=${OUT:-/tmp/out}; mkdir -p "$OUT" /tmp/runs /tmp/logs /tmp/bench
 SUM="$OUT/summary.txt"
 DEV=${DEV:-cuda:0}; CMD_S=${CMD_S:-560}; ENVS=${ENVS:-4096}; BENVS=${BENVS:-1024 4096 8192}; VENVS=${VENVS:-4096}; TERRAIN=${TERRAIN:-mixed}; PRESET=${PRESET:-}
 EVAL=${EVAL:-}; post=45   # after training: the learner checkpoint split, the tarballs
+[ "${SNAPSHOTS:-6}" -gt 0 ] && post=$(( post + 20 ))   # and the snapshots
 [ -n "$EVAL" ] && post=$(( post + 60 + 40 * $(echo $EVAL | wc -w) ))
 [ -n "${PLAY:-}" ] && post=$(( post + 90 ))
 { nvidia-smi --query-gpu=name,memory.total --format=csv,noheader; git log -1 --format='commit %h %s'; } | tee "$SUM"
