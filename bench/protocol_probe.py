@@ -56,9 +56,7 @@ def main(argv=None) -> int:
 
     ck = args.checkpoint or str(pretrained_path("full"))
     policy = harness.checkpoint_policy(ck, args.device)
-    # the evaluation config of Table XI: the checkpoint's, pushes and disturbance forces off,
-    # mixed terrain (harness.eval_config, as `corridorpush evaluate` runs it)
-    cfg = harness.eval_config(harness.checkpoint_config(ck) or "full")
+    cfg = harness.checkpoint_eval_config(ck)   # pushes and forces off, as `evaluate` runs it
     apply_overrides(cfg, args.override)
     rows = []
     for name in args.variants:

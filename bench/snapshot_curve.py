@@ -73,9 +73,7 @@ def main(argv=None) -> int:
         for f in snapshot_files(args.snapshots, Path(tmp)):
             ck = torch.load(f, map_location="cpu", weights_only=False)
             policy = harness.checkpoint_policy(f, args.device)
-            # Table XI's config: the checkpoint's, pushes and disturbance forces off, mixed
-            # terrain (harness.eval_config, as `corridorpush evaluate` runs it)
-            cfg = harness.eval_config(harness.checkpoint_config(f) or "full")
+            cfg = harness.checkpoint_eval_config(f)   # pushes and forces off, as `evaluate`
             r = harness.evaluate(policy, cfg, sizes=tuple(args.sizes), levels=tuple(args.levels),
                                  trials=args.trials, device=args.device, seed=args.seed,
                                  episode_s=args.episode_s)

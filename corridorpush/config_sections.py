@@ -244,7 +244,7 @@ class CorridorConfig:
     walkround_clearance: float = 0.35
     """Training corridors for a robot that is not yet behind the box also hold the two points of
     the walk round it [m beyond the box's half size]: the pushing stance behind the box and the
-    pass beside it on the robot's side (kernels/corridor_tasks.py, walkround_points). The
+    pass beside it on the robot's side (kernels/corridor_tasks.py, walkround_bounds). The
     paper's corridor (the bounding box of robot, box and sub-goal grown by the margin) is a
     strip as narrow as twice the margin (0.4 m at level 2) when the goal lies behind the box:
     no room to walk round a box of up to 0.6 m without leaving it, so every walk round costs

@@ -129,8 +129,7 @@ class TaskLayer:
 
     def compute_geometry(self, sim: SimArrays) -> None:
         """edge_dist, edge_normal, robot_inside, box_inside of the active corridor."""
-        corridor.launch_geometry(sim, self.arrays,
-                                 push_order=self.cfg.obs.corridor_order == "push")
+        corridor.launch_geometry(sim, self.arrays)
 
     def accumulate_episode_sums(self) -> None:
         """episode_sums += this step's weighted reward terms, costs, r_1 and 'outside' flag."""
@@ -167,8 +166,12 @@ class TaskLayer:
         corridor_tasks.launch_resample_corridor(self.cfg.corridor, self.seed, sim, self.arrays)
 
     def observe(self, sim: SimArrays) -> None:
-        """Geometry of the (possibly new) corridor, then actor frame, history shift and critic obs.
-        goal_reached / final_reached are left as compute() wrote them (the step's events)."""
+        """Vertex order (``obs.corridor_order``) and geometry of the (possibly new) corridor, then
+        actor frame, history shift and critic obs. goal_reached / final_reached are left as
+        compute() wrote them (the step's events). The order matters to the observations only
+        (inside tests and costs do not depend on it), so compute() leaves it alone."""
+        if self.cfg.obs.corridor_order == "push":
+            corridor.launch_push_order(sim, self.arrays)
         self.compute_geometry(sim)
         observations.launch_observe(self.cfg, sim, self.arrays, self.seed)
 

@@ -253,14 +253,17 @@ def compute_goal_reached(
 
 
 # ------------------------------------------------------------------------------------- launches
-def launch_geometry(sim, task, push_order: bool = False) -> None:
+def launch_push_order(sim, task) -> None:
+    """Rotate the active corridor's vertex order to the push direction, in place
+    (order_corridor_by_push; ``sim``: SimArrays, ``task``: TaskArrays)."""
+    wp.launch(order_corridor_by_push, dim=task.corridor.shape[0],
+              inputs=[sim.base_pos, sim.box_pos, task.local_goal], outputs=[task.corridor],
+              device=task.corridor.device)
+
+
+def launch_geometry(sim, task) -> None:
     """edge_dist, edge_normal, robot_inside, box_inside of the active corridor
-    (``sim``: SimArrays, ``task``: TaskArrays); with ``push_order`` the active corridor's vertex
-    order is first rotated to the push direction (order_corridor_by_push)."""
-    if push_order:
-        wp.launch(order_corridor_by_push, dim=task.corridor.shape[0],
-                  inputs=[sim.base_pos, sim.box_pos, task.local_goal], outputs=[task.corridor],
-                  device=task.corridor.device)
+    (``sim``: SimArrays, ``task``: TaskArrays)."""
     wp.launch(compute_corridor_geometry, dim=task.corridor.shape[0],
               inputs=[task.corridor, sim.base_pos, sim.box_pos, task.local_goal],
               outputs=[task.edge_dist, task.edge_normal, task.robot_inside, task.box_inside],

@@ -39,22 +39,25 @@ def union_bounds(a: wp.vec4, b: wp.vec4) -> wp.vec4:
 
 
 @wp.func
-def walkround_points(p_r: wp.vec2, p_obj: wp.vec2, d: wp.vec2, box_half: float,
-                     clearance: float) -> wp.mat22:
-    """The two points a robot that is not yet behind the box passes on its way to push it along
-    d (rows): the pushing stance behind the box, p_obj - s d, and the pass beside it on the
-    robot's side, p_obj + s n (n = +-perp(d) towards the robot, +perp(d) if it is on the line),
-    s = box_half + clearance [m]. A robot already behind the box (its position along d at or
-    below -s) passes nothing: both rows are p_obj."""
-    s = box_half + clearance
-    if wp.dot(p_r - p_obj, d) <= -s:
-        return wp.mat22(p_obj[0], p_obj[1], p_obj[0], p_obj[1])
-    n = perp(d)
+def box_half_extent(size: wp.vec3) -> float:
+    """Half the larger planar edge of a box [m]."""
+    return 0.5 * wp.max(size[0], size[1])
+
+
+@wp.func
+def walkround_bounds(b: wp.vec4, p_r: wp.vec2, p_obj: wp.vec2, d_push: wp.vec2, d: wp.vec2,
+                     s: float, m: float) -> wp.vec4:
+    """Bounds b (frame d about p_obj) grown by m around the two points a robot that is not yet
+    behind the box passes on its way to push it along d_push: the pushing stance behind the box,
+    p_obj - s d_push, and the pass beside it on the robot's side, p_obj + s n (n = +-perp(d_push)
+    towards the robot, +perp(d_push) if it is on the line), s = box half + clearance [m]. A robot
+    already behind the box (its position along d_push at or below -s) passes nothing: b."""
+    if wp.dot(p_r - p_obj, d_push) <= -s:
+        return b
+    n = perp(d_push)
     if wp.dot(p_r - p_obj, n) < 0.0:
         n = -n
-    st = p_obj - s * d
-    ps = p_obj + s * n
-    return wp.mat22(st[0], st[1], ps[0], ps[1])
+    return union_bounds(b, corridor_bounds(p_obj - s * d_push, p_obj, p_obj + s * n, d, m))
 
 
 @wp.func
@@ -69,7 +72,8 @@ def store_training_corridor(env: int, u_alpha: float, u_margin: float, u_mix: fl
     """alpha and m from the uniforms u_alpha, u_margin in [0, 1); build the corridor of
     (p_r, p_obj, p_s) in the frame of corridor_axis (u_mix, u_angle: uniforms) and write it as the
     active corridor and as sequence slot 0 with its sub-goal. With walkround_clearance > 0 the
-    bounding box also holds walkround_points (the stance behind the box and the pass beside it):
+    bounding box also holds the walk round the box (walkround_bounds: the stance behind it and the
+    pass beside it):
     the corridor then admits the path a robot that is not behind the box must take
     (CorridorConfig.walkround_clearance).
     A box already within goal_tolerance of the final goal gets p_s = p_goal (alpha = 1: the final
@@ -83,9 +87,7 @@ def store_training_corridor(env: int, u_alpha: float, u_margin: float, u_mix: fl
     d = corridor_axis(d_push, u_mix, u_angle, random_axis_fraction)
     b = corridor_bounds(p_r, p_obj, p_s, d, m)
     if walkround_clearance > 0.0:
-        w = walkround_points(p_r, p_obj, d_push, box_half, walkround_clearance)
-        b = union_bounds(b, corridor_bounds(wp.vec2(w[0, 0], w[0, 1]), p_obj,
-                                            wp.vec2(w[1, 0], w[1, 1]), d, m))
+        b = walkround_bounds(b, p_r, p_obj, d_push, d, box_half + walkround_clearance, m)
     for i in range(4):
         v = corridor_vertex(p_obj, d, b, i)
         corridor_out[env, i] = v
@@ -191,12 +193,12 @@ def reset_corridor(
     u_margin = wp.randf(state)
     u_corner = wp.randf(state)
     seq_index_out[env] = 0
+    half = box_half_extent(box_size[env])
     if u_corner < corner_fraction:
         m = task_sampling.margin_from_uniform(u_margin, margin_range[0], margin_range[1])
         u1 = wp.randf(state)
         u2 = wp.randf(state)
         u3 = wp.randf(state)
-        half = 0.5 * wp.max(box_size[env][0], box_size[env][1])
         seq_len_out[env] = store_corner_task(env, u1, u2, u3, m, half, xy(base_pos[env]),
                                              xy(box_pos[env]), final_goal, corridor_out,
                                              local_goal_out, seq_vertices_out, seq_goals_out)
@@ -205,7 +207,7 @@ def reset_corridor(
     u_angle = wp.randf(state)
     seq_index_out[env] = store_training_corridor(
         env, u_alpha, u_margin, u_mix, u_angle, random_axis_fraction, goal_tolerance,
-        0.5 * wp.max(box_size[env][0], box_size[env][1]), walkround_clearance,
+        half, walkround_clearance,
         xy(base_pos[env]), xy(box_pos[env]), final_goal[env], zeta[0], margin_range[0],
         margin_range[1], corridor_out, local_goal_out, seq_vertices_out, seq_goals_out)
     seq_len_out[env] = 1
@@ -265,7 +267,7 @@ def resample_corridor(
     u_angle = wp.randf(state)
     seq_index_out[env] = store_training_corridor(
         env, u_alpha, u_margin, u_mix, u_angle, random_axis_fraction, goal_tolerance,
-        0.5 * wp.max(box_size[env][0], box_size[env][1]), walkround_clearance,
+        box_half_extent(box_size[env]), walkround_clearance,
         xy(base_pos[env]), xy(box_pos[env]), final_goal[env], zeta[0], margin_range[0],
         margin_range[1], corridor_out, local_goal_out, seq_vertices_out, seq_goals_out)
 

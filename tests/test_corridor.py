@@ -524,7 +524,8 @@ def order_by_push(corr, robot, box, goal):
     n = len(robot)
     sim, task = arrays(n)
     set_points(sim, task, corr, robot, box, goal)
-    corridor.launch_geometry(sim, task, push_order=True)
+    corridor.launch_push_order(sim, task)
+    corridor.launch_geometry(sim, task)
     return task.corridor.numpy(), task.edge_normal.numpy()
 
 

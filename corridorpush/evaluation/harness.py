@@ -145,6 +145,13 @@ def checkpoint_config(path: str | Path) -> SimConfig | None:
     return load_configs(f)[0] if f.is_file() else None
 
 
+def checkpoint_eval_config(path: str | Path, base: str = "full",
+                           terrain: str = "mixed") -> SimConfig:
+    """Table XI's config for a checkpoint: :func:`eval_config` of the config it was trained with
+    (``base``'s preset if it carries none), on ``terrain``."""
+    return eval_config(checkpoint_config(path) or base, terrain)
+
+
 # ------------------------------------------------------------------------------- rollout
 def make_sim(cfg: SimConfig, num_envs: int, device, seed: int):
     """The real Sim (``corridorpush.sim.Sim``)."""
