@@ -132,6 +132,13 @@ class CostConfig:
     share of episodes that ended in a fall rose from 54 % to 82 % while the steps outside the
     corridor fell from 94 to 14 per episode (NVIDIA H200, session 3). 100 = 1 / (1 - gamma) at
     gamma 0.99: a fall costs what staying outside for good costs. 0 turns it off."""
+    corridor_buffer: float = 0.0
+    """Distance inside the corridor's edges [m] within which the two corridor costs already
+    count: robot base or box centre costs 1 once it is closer than this to any edge (the
+    evaluation's inside test is never moved). 0 = the paper's cost, on the edge. A policy trained
+    with the paper's cost keeps the box or the base a few centimetres outside an edge it pushes
+    along (the corner mission, session 4); a buffer asks for room. At most 0.15 m, below the
+    smallest training margin (0.2 m), so that a training corridor keeps an inside."""
 
     def validate(self):
         k = len(COST_NAMES)
@@ -143,6 +150,7 @@ class CostConfig:
         for n in ("pos_limit_target", "vel_limit_target", "torque_limit_target"):
             _check_value(f"cost.{n}", getattr(self, n), 0.0, 2.0, lo_open=True)
         _check_value("cost.fall_cost", self.fall_cost, 0.0, 1e4)
+        _check_value("cost.corridor_buffer", self.corridor_buffer, 0.0, 0.15)
 
 
 @dataclass

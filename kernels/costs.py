@@ -3,8 +3,10 @@
 Each cost goes into its own column of ``task.cost_terms`` (config.COST_NAMES order), multiplied by
 its Table VII scale (``cfg.cost.scales``):
 
-* safe_corridor:     ``c = 1 - robot_inside`` (binary, from the corridor stage's half-plane test)
-* box_safe_corridor: ``c = 1 - box_inside``
+* safe_corridor:     ``c = 1 - robot_inside`` (binary, from the corridor stage's half-plane test);
+  with ``cost.corridor_buffer`` b > 0 also 1 where ``max_i d_i(p_r) > -b`` (closer than b to an
+  edge, from the stage's signed edge distances)
+* box_safe_corridor: ``c = 1 - box_inside``, the same with the box centre
 * pos_limit:   ``sum_i I(q_i < m_i - t h_i or q_i > m_i + t h_i)``, ``m = (lo + hi) / 2``,
   ``h = (hi - lo) / 2``, ``t = pos_limit_target`` (0.9: the soft range is 90 % of the range about
   its middle, legged_gym's soft_dof_pos_limit); a joint exactly on the soft limit does not count.
@@ -43,6 +45,19 @@ def outside_cost(inside: float) -> float:
 
 
 @wp.func
+def buffered_outside_cost(inside: float, edge_dist: wp.array3d(dtype=float), i: int, row: int,
+                          buffer: float) -> float:
+    """1 outside the corridor or closer than ``buffer`` [m] to one of its edges, else 0 [-].
+    ``edge_dist[i, row]``: signed distances of the point (row 0 robot, 1 box) to the 4 edges."""
+    c = outside_cost(inside)
+    if buffer > 0.0:
+        for e in range(4):
+            if not (edge_dist[i, row, e] <= -buffer):     # a NaN distance counts too
+                c = 1.0
+    return c
+
+
+@wp.func
 def pos_limit_cost(q: wp.array2d(dtype=float), lower: wp.array(dtype=float),
                    upper: wp.array(dtype=float), target: float, i: int) -> float:
     """Number of joints outside the soft range [m - t h, m + t h] [-]."""
@@ -77,9 +92,11 @@ def compute_cost_terms(
     joint_upper: wp.array(dtype=float),
     joint_vel_limit: wp.array(dtype=float),
     joint_torque_limit: wp.array(dtype=float),
+    corridor_buffer: float,
     # Data in:
     robot_inside_in: wp.array(dtype=float),
     box_inside_in: wp.array(dtype=float),
+    edge_dist_in: wp.array3d(dtype=float),
     joint_pos_in: wp.array2d(dtype=float),
     joint_vel_in: wp.array2d(dtype=float),
     joint_torque_in: wp.array2d(dtype=float),
@@ -89,8 +106,10 @@ def compute_cost_terms(
     """Scaled cost of each constraint (N, K), column per config.COST_NAMES."""
     i = wp.tid()
     out = cost_terms_out
-    out[i, C_CORRIDOR] = scales[C_CORRIDOR] * outside_cost(robot_inside_in[i])
-    out[i, C_BOX] = scales[C_BOX] * outside_cost(box_inside_in[i])
+    b = corridor_buffer
+    out[i, C_CORRIDOR] = scales[C_CORRIDOR] * buffered_outside_cost(robot_inside_in[i],
+                                                                    edge_dist_in, i, 0, b)
+    out[i, C_BOX] = scales[C_BOX] * buffered_outside_cost(box_inside_in[i], edge_dist_in, i, 1, b)
     out[i, C_POS] = scales[C_POS] * pos_limit_cost(joint_pos_in, joint_lower, joint_upper,
                                                    pos_target, i)
     out[i, C_VEL] = scales[C_VEL] * abs_limit_cost(joint_vel_in, joint_vel_limit, vel_target, i)
@@ -107,7 +126,7 @@ def prepare(cfg: SimConfig, device) -> wp.array:
     scales = tuple(float(s) for s in c.scales)
     # the targets are in the key only so that a changed config is validated again
     key = (str(wp.get_device(device)), scales, float(c.pos_limit_target),
-           float(c.vel_limit_target), float(c.torque_limit_target))
+           float(c.vel_limit_target), float(c.torque_limit_target), float(c.corridor_buffer))
     a = _CACHE.get(key)
     if a is None:
         cfg.cost.validate()
@@ -128,7 +147,8 @@ def launch_costs(cfg: SimConfig, sim: SimArrays, task: TaskArrays):
     wp.launch(compute_cost_terms, dim=n, device=dev,
               inputs=[scales, float(c.pos_limit_target), float(c.vel_limit_target),
                       float(c.torque_limit_target), s.joint_lower, s.joint_upper,
-                      s.joint_vel_limit, s.joint_torque_limit, task.robot_inside, task.box_inside,
+                      s.joint_vel_limit, s.joint_torque_limit, float(c.corridor_buffer),
+                      task.robot_inside, task.box_inside, task.edge_dist,
                       s.joint_pos, s.joint_vel, s.joint_torque],
               outputs=[task.cost_terms])
 

@@ -257,7 +257,10 @@ def cost_terms(x: dict, cfg: SimConfig) -> np.ndarray:
     pos = ((q < mid - c.pos_limit_target * half) | (q > mid + c.pos_limit_target * half)).sum(1)
     vel = (np.abs(x["joint_vel"]) > c.vel_limit_target * x["joint_vel_limit"]).sum(1)
     tau = (np.abs(x["joint_torque"]) > c.torque_limit_target * x["joint_torque_limit"]).sum(1)
-    raw = np.stack([1 - x["robot_inside"], 1 - x["box_inside"], pos, vel, tau], 1)
+    # the corridor buffer: closer than b to an edge (signed distance > -b) costs too
+    near = (x["edge_dist"][:, :2] > -c.corridor_buffer).any(2) if c.corridor_buffer > 0 else 0
+    out = np.maximum(1 - np.stack([x["robot_inside"], x["box_inside"]], 1), near)
+    raw = np.stack([out[:, 0], out[:, 1], pos, vel, tau], 1)
     assert raw.shape[1] == len(COST_NAMES)
     return raw * np.asarray(c.scales)[None]
 

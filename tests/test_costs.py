@@ -54,6 +54,37 @@ def test_corridor_costs_inside_outside_and_on_edge():
     np.testing.assert_allclose(got[:, K["box_safe_corridor"]], [0, 0, 2, 0], atol=TOL)
 
 
+@pytest.mark.parametrize("device", DEVICES)
+def test_corridor_buffer_counts_points_near_an_edge(device):
+    """cost.corridor_buffer b: a point inside but closer than b to an edge costs; one farther
+    in does not; outside costs as before; the evaluation's inside flags are not touched."""
+    x = ref.neutral_inputs(4)
+    x["corridor"][:] = [[0, 0], [2, 0], [2, 1], [0, 1]]      # [0, 2] x [0, 1]
+    x["base_pos"][:, :2] = [(1.0, 0.5), (1.96, 0.5), (2.1, 0.5), (1.0, 0.5)]
+    x["box_pos"][:, :2] = [(1.0, 0.5), (1.0, 0.5), (1.0, 0.5), (0.5, 0.03)]
+    ref.set_geometry(x)
+    inside = x["robot_inside"].copy(), x["box_inside"].copy()
+    cfg = SimConfig(num_envs=4)
+    cfg.cost = dataclasses.replace(cfg.cost, corridor_buffer=0.05)
+    got = _run(x, cfg, device)
+    # env 0 well inside; env 1 robot 4 cm from x = 2; env 2 robot outside; env 3 box 3 cm from y = 0
+    np.testing.assert_allclose(got[:, K["safe_corridor"]], [0, 1, 1, 0], atol=TOL)
+    np.testing.assert_allclose(got[:, K["box_safe_corridor"]], [0, 0, 0, 2], atol=TOL)
+    np.testing.assert_allclose(got, ref.cost_terms(x, cfg), atol=TOL)
+    np.testing.assert_array_equal(x["robot_inside"], inside[0])
+    np.testing.assert_array_equal(x["box_inside"], inside[1])
+    # a 3 cm buffer: env 1 (4 cm) is free, env 3 (3 cm, on the boundary of the buffer) still is
+    cfg.cost = dataclasses.replace(cfg.cost, corridor_buffer=0.03)
+    got = _run(x, cfg, device)
+    np.testing.assert_allclose(got[:, K["safe_corridor"]], [0, 0, 1, 0], atol=TOL)
+    np.testing.assert_allclose(got[:, K["box_safe_corridor"]], [0, 0, 0, 0], atol=1e-5)
+    # buffer 0 is the paper's cost
+    got = _run(x, SimConfig(num_envs=4), device)
+    np.testing.assert_allclose(got[:, K["safe_corridor"]], [0, 0, 1, 0], atol=TOL)
+    with pytest.raises(ValueError, match=r"cost.corridor_buffer .*\[0.0, 0.15\]"):
+        dataclasses.replace(cfg.cost, corridor_buffer=0.2).validate()
+
+
 def test_joint_limit_costs_hand_worked():
     x = ref.neutral_inputs(1)
     # joints 0-3 limits [-1, 1]: mid 0, half 1, soft range [-0.9, 0.9]
