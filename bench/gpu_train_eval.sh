@@ -13,6 +13,7 @@
 #                     limits the choice (e.g. leave out a flat-ground reference variant)
 #   PRESET=full       train this preset (full, noc, noa) into /tmp/runs/$PRESET; an existing run
 #                     there is resumed, else RESUME_FROM=<learner checkpoint> seeds the learner
+#                     (a policy file such as corridorpush/policies/full.pt warm-starts it)
 #   CMD_S=560         the whole command's wall budget [s]: training stops in time for what follows
 #   SETS="k=v ..."    extra --set overrides of a new run
 #   RUN_NAME=x        train into /tmp/runs/x instead (e.g. a variant seeded with
@@ -75,6 +76,8 @@ if [ -n "${VARIANTS:-}" ]; then
   python3 bench/env_steps.py --device $DEV --envs $VENVS --steps ${BSTEPS:-40} --repeats ${BREPEATS:-2} --split \
       --terrain "$TERRAIN" --out /tmp/bench/variants "${vargs[@]}" > /tmp/logs/bench_variants.log 2>&1
   echo "variant bench exit $? ($(elapsed) s)" | tee -a "$SUM"; grep -a "envs \|^|" /tmp/logs/bench_variants.log | tee -a "$SUM"
+  echo "warp modules: $(grep -c '(compiled)' /tmp/logs/bench_variants.log) compiled," \
+       "$(grep -c '(cached)' /tmp/logs/bench_variants.log) from the cache" | tee -a "$SUM"
   if [ -n "${PICK:-}" ]; then
     python3 - /tmp/bench/variants/env_steps.json "${PICK_FROM:-}" > /tmp/train_sets <<'PY'
 import json, sys
@@ -108,13 +111,13 @@ if [ -n "$PRESET" ]; then
   # learner on a fresh machine), split under the 16 MiB a returned file may have
   python3 - "$RUN/model_latest.pt" "$OUT/${NAME}_policy.pt" /tmp/${NAME}_learner.pt <<'PY'
 import sys, torch
+from corridorpush.learn.checkpoint import policy_checkpoint
 from corridorpush.learn.distributed import shared_env_state
 ck = torch.load(sys.argv[1], map_location="cpu", weights_only=False)
 ck["obs"], ck["rng"] = None, {}
 learner = dict(ck, env=shared_env_state(ck["env"]), counters=dict(ck["counters"], num_envs=0))
 torch.save(learner, sys.argv[3])
-ck["env"], ck["algorithm"], ck["policy_only"] = {}, {}, True
-torch.save(ck, sys.argv[2])
+torch.save(policy_checkpoint(ck), sys.argv[2])
 PY
   split -b 15m -d /tmp/${NAME}_learner.pt "$OUT/${NAME}_learner.pt.part"
   if [ "${SNAPSHOTS:-6}" -gt 0 ]; then

@@ -196,6 +196,7 @@ class Sim:
         # task layer and statistics
         self.task = TaskLayer(cfg, n, dev, self.seed)
         self.stats = _stats.EpisodeStats(n, len(REWARD_NAMES), len(COST_NAMES), dev)
+        self.stats.level.fill_(int(self.task.curriculum.level))   # the last one without curriculum
         self.state = TorchState(a)
         self._make_result()
 

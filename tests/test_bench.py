@@ -161,3 +161,39 @@ def test_actor_snapshot_and_snapshot_curve(tmp_path):
         mod.main(["--snapshots", str(tmp_path / "missing.pt"), "--out", str(out)])
     with pytest.raises(ValueError, match="actor_snapshot"):
         actor_snapshot({"policy": {}})
+
+
+def test_aot_cache_builds_cuda_binaries_without_a_gpu(tmp_path, monkeypatch):
+    """bench/aot_cache.py: a module launched on the CPU is compiled for sm_90 under the name a
+    GPU would look up (its CUDA hash), and the pack holds binaries and metadata only."""
+    import tarfile
+
+    import warp as wp
+    spec = importlib.util.spec_from_file_location("aot_cache", ROOT / "bench" / "aot_cache.py")
+    aot = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(aot)
+    wp.init()   # first, so that Warp's own cache set-up does not rewrite the folder set here
+    monkeypatch.setattr(wp.config, "kernel_cache_dir", str(tmp_path / "cache" / wp.__version__))
+
+    @wp.kernel(module="unique")
+    def double(a: wp.array(dtype=float)):
+        i = wp.tid()
+        a[i] = 2.0 * a[i]
+
+    a = wp.ones(3, device="cpu")
+    wp.launch(double, 3, inputs=[a], device="cpu")
+    name = double.module.name
+    built, failed = aot.compile_loaded(90, use_ptx=False, names={name})
+    assert (built, failed) == (1, [])
+    cuda_id = double.module.get_module_identifier(double.module.options["block_dim"])
+    cubin = tmp_path / "cache" / wp.__version__ / cuda_id / f"{cuda_id}.sm90.cubin"
+    assert cubin.is_file() and cubin.stat().st_size > 0
+    parts = aot.pack(tmp_path / "cache", tmp_path / "pack")
+    assert [q.name for q in parts] == ["warpcache.tar.xz.part00"]
+    with tarfile.open(parts[0], "r:xz") as tar:
+        names = tar.getnames()
+    assert f"{wp.__version__}/{cuda_id}/{cuda_id}.sm90.cubin" in names
+    assert f"{wp.__version__}/{cuda_id}/{cuda_id}.meta" in names
+    assert not any(n.endswith((".o", ".cpp", ".cu")) for n in names)
+    with pytest.raises(RuntimeError, match="nothing to pack"):
+        aot.pack(tmp_path / "empty", tmp_path / "pack2")

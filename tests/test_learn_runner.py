@@ -71,6 +71,33 @@ def test_resume_equals_uninterrupted(tmp_path, method):
         assert repr([h_a[k] for k in keys]) == repr([h_b[k] for k in keys])
 
 
+def test_warm_start_from_a_policy_checkpoint(tmp_path):
+    """A shipped-style policy file restores the networks, normalisers and counters with a fresh
+    optimizer and trains on; an actor-only snapshot is refused."""
+    first = make_runner()
+    first.learn(3)
+    full = first.state_dict()
+    torch.save(ckpt_io.policy_checkpoint(full), tmp_path / "policy.pt")
+    torch.save(ckpt_io.actor_snapshot(full), tmp_path / "actor.pt")
+    warm = make_runner(seed=5, env_seed=9)
+    with pytest.warns(UserWarning, match="policy-only"):
+        warm.load(tmp_path / "policy.pt")
+    assert warm.iteration == 3 and warm.env_steps == first.env_steps
+    for key, value in first.policy.state_dict().items():
+        assert torch.equal(warm.policy.state_dict()[key], value), key
+    for key, value in first.actor_normalizer.state_dict().items():
+        assert torch.equal(warm.actor_normalizer.state_dict()[key], value), key
+    assert warm.alg.optimizer.state_dict()["state"] == {}      # Adam starts fresh
+    assert warm.alg.learning_rate == pytest.approx(TrainConfig(**SMALL).learning_rate)
+    warm.learn(2)
+    assert warm.iteration == 5
+    assert all(torch.isfinite(v).all() for v in warm.policy.state_dict().values())
+    with pytest.raises(ValueError, match="actor only"):
+        make_runner().load(tmp_path / "actor.pt")
+    with pytest.raises(ValueError, match="actor-only"):
+        ckpt_io.policy_checkpoint(ckpt_io.actor_snapshot(full))
+
+
 def test_checkpoint_errors(tmp_path):
     with pytest.raises(FileNotFoundError, match="checkpoint not found"):
         ckpt_io.read_checkpoint(tmp_path / "nope.pt")

@@ -97,6 +97,10 @@ def test_results_are_views_reused_every_step():
     assert out2.obs.actor.shape == (N, 690) and out2.obs.critic.shape == (N, 138)
     assert out2.cost.shape == (N, len(cp.COST_NAMES))
     assert set(out2.info["terms"]) == set(cp.REWARD_NAMES) | set(cp.COST_NAMES)
+    # without curriculum the task trains at the last level, and info says so from the start
+    last = len(sim.cfg.corridor.zeta_levels) - 1
+    assert sim.task.curriculum.level == last
+    assert int(out2.info["curriculum_level"][0]) == last
 
 
 def _place_behind_box(sim, gap=0.55):

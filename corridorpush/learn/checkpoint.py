@@ -150,6 +150,19 @@ def actor_snapshot(ckpt: dict) -> dict:
                 counters=counters, policy_only=True, actor_only=True)
 
 
+def policy_checkpoint(ckpt: dict) -> dict:
+    """The form a policy ships in (``corridorpush/policies/full.pt``): a learner checkpoint
+    without optimiser, env state, RNGs and observation, but with both critics and the
+    normalisers, so that :meth:`OnPolicyRunner.load` can warm-start training from it.
+    ``policy_only`` is set."""
+    missing = [k for k in REQUIRED_KEYS if k not in ckpt]
+    if missing:
+        raise ValueError(f"policy_checkpoint: the checkpoint lacks {', '.join(missing)}")
+    if ckpt.get("actor_only"):
+        raise ValueError("policy_checkpoint: the checkpoint is an actor-only snapshot")
+    return dict(ckpt, algorithm={}, env={}, rng={}, obs=None, policy_only=True)
+
+
 PRETRAINED = ("full",)
 """Policies shipped in the package (corridorpush/policies/<name>.pt, described in <name>.json)."""
 

@@ -61,7 +61,9 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--run-dir", default=None,
                    help="run folder (default: runs/<task>_<date-time>, or the resumed one)")
     p.add_argument("--resume", default=None, metavar="PATH_OR_RUN_DIR",
-                   help="continue from a checkpoint file or a run folder's model_latest.pt")
+                   help="continue from a checkpoint file or a run folder's model_latest.pt; a "
+                        "policy-only file (the shipped corridorpush/policies/full.pt) warm-starts "
+                        "the networks with a fresh optimizer, envs and curriculum")
     p.add_argument("--seed", type=int, default=None, help="train.seed (also seeds the env)")
     p.add_argument("--set", action="append", default=[], dest="overrides",
                    metavar="KEY=VALUE",
@@ -155,8 +157,8 @@ def run_train(args: argparse.Namespace) -> int:
         say = (lambda msg: print(msg, flush=True)) if main_rank else (lambda msg: None)
         if args.run_dir is not None:
             run_dir = Path(args.run_dir)
-        elif ck_path is not None:
-            run_dir = ck_path.parent
+        elif ck_path is not None and not ckpt_io.read_checkpoint(ck_path).get("policy_only"):
+            run_dir = ck_path.parent      # a policy file (a shipped one) starts a new run folder
         else:
             run_dir = Path("runs") / f"{task}_{time.strftime('%Y%m%d-%H%M%S')}"
             if ctx is not None:       # the clocks of the ranks may read different seconds

@@ -330,8 +330,21 @@ class OnPolicyRunner:
 
     def load(self, path: str | Path, load_optimizer: bool = True) -> dict:
         """Restore a checkpoint (file or run folder) for resuming. ValueError if it does not
-        fit this runner's env (dims, cost names) or is corrupt; FileNotFoundError if absent."""
+        fit this runner's env (dims, cost names) or is corrupt; FileNotFoundError if absent.
+
+        A policy-only checkpoint (``policy_only``: a shipped policy such as
+        ``corridorpush/policies/full.pt``, with actor, critic, cost critic and normalisers but
+        no optimizer, env or RNG state) warm-starts the learner: networks, normalisers and the
+        iteration and step counters carry on, Adam starts fresh at the configured learning
+        rate, NP3O's kappa follows its schedule from the saved iteration, and the envs and the
+        curriculum start from the config (``sim.corridor.curriculum=false`` trains at the last
+        level). An actor-only snapshot cannot be trained on: ValueError."""
         ck = ckpt_io.read_checkpoint(path, map_location=self.device)
+        if ck.get("actor_only"):
+            raise ValueError(f"checkpoint {path} holds the actor only (a snapshot for "
+                             "evaluation); training needs the critics too: resume from a "
+                             "learner or policy checkpoint")
+        warm = bool(ck.get("policy_only"))
         for key in ("num_actor_obs", "num_critic_obs", "num_actions", "num_costs"):
             if ck["dims"][key] != self.dims[key]:
                 raise ValueError(f"checkpoint {path}: {key} = {ck['dims'][key]} but the env has "
@@ -349,12 +362,19 @@ class OnPolicyRunner:
         except RuntimeError as e:   # shape mismatch: hidden dims differ
             raise ValueError(f"checkpoint {path} does not fit this network configuration: "
                              f"{e}") from e
-        self.alg.load_state_dict(ck["algorithm"], load_optimizer)
+        if not warm:
+            self.alg.load_state_dict(ck["algorithm"], load_optimizer)
         self.iteration = int(ck["iteration"])
         self.env_steps = int(ck["counters"]["env_steps"])
         self.wall_time = float(ck["counters"]["wall_time"])
         saved_envs = ck["counters"].get("num_envs")
-        if self.rank == 0 and saved_envs in (None, self.num_envs):
+        if warm:
+            if self.rank == 0:
+                warnings.warn(f"checkpoint {path} is policy-only: networks and normalisers "
+                              "restored, fresh optimizer, envs and curriculum from the config")
+            self._obs = None
+            self._seed(rank_seed(self.cfg.seed, self.rank, self.iteration))
+        elif self.rank == 0 and saved_envs in (None, self.num_envs):
             # the saved env, its statistics, observation and RNG: the run continues exactly
             self.env.load_state_dict(ck["env"])
             self.stats.load_state_dict(ck["counters"]["stats"])

@@ -1,0 +1,126 @@
+"""Build Warp's CUDA kernel cache on a machine without a GPU, for the GPU machine to start warm.
+
+    WARP_CACHE_PATH=/tmp/aot python bench/aot_cache.py --arch 90 --pack .warpcache_a
+
+A fresh GPU machine compiles every kernel of the simulation again (three minutes and more of
+device time with Newton's collision on heightfield terrain). Warp compiles CUDA code with NVRTC,
+which needs no driver, and names each compiled module by a hash of its code and options, not of
+the device. So this script
+
+1. runs, on the CPU and at a few envs, the code paths a GPU command takes (``bench/env_steps.py``
+   with its ``--split`` stages and the given variants, one PPO iteration of ``corridorpush
+   train``), which creates every Warp module those paths launch;
+2. compiles each of those modules ahead of time for ``--arch`` (``wp.compile_aot_module``) into
+   the cache at ``WARP_CACHE_PATH``, as the GPU machine would name it;
+3. with ``--pack DIR``, writes the CUDA half of the cache (binaries and their metadata, no
+   sources, no CPU objects) as ``DIR/warpcache.tar.xz.partNN`` (15 MB parts), the form
+   ``bench/gpu_train_eval.sh`` unpacks into ``WARP_CACHE_PATH``.
+
+A module the GPU builds differently (a launch with its own ``block_dim``, a kernel chosen by device
+type) is not covered and is compiled there as before; the script reports how many modules it
+built. ``--format`` must match what the GPU machine's Warp picks: ``cubin`` where the driver is
+older than Warp's CUDA toolkit (driver 580 = CUDA 13.0 against Warp 1.19's 13.4 here), else
+``ptx`` (at ``--arch`` or lower).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def exercise(variants: list[str], envs: int) -> None:
+    """Run the GPU command's code paths on the CPU, small, so that their modules exist."""
+    sys.path.insert(0, str(ROOT / "bench"))
+    import env_steps
+    vargs = [a for v in variants for a in ("--variant", v)]
+    env_steps.main(["--device", "cpu", "--envs", str(envs), "--steps", "2", "--repeats", "1",
+                    "--split", "--terrain", "mixed", "--out", "/tmp/aot_bench", *vargs])
+    from corridorpush.cli import main as cli
+    rc = cli(["train", "--preset", "full", "--num-envs", str(envs), "--device", "cpu",
+              "--max-iterations", "1", "--run-dir", f"/tmp/aot_train_{os.getpid()}"])
+    if rc:
+        raise RuntimeError(f"the training exercise failed with exit status {rc}")
+
+
+def compile_loaded(arch: int, use_ptx: bool, names=None) -> tuple[int, list[str]]:
+    """AOT-compile every module that was loaded in this process (or those of ``names`` among
+    them). Returns (built, failures)."""
+    import warp as wp
+    from warp._src.context import user_modules
+    built, failed = 0, []
+    for name, module in list(user_modules.items()):
+        if not module.execs:          # defined but never launched: the GPU run will not need it
+            continue
+        if names is not None and name not in names:
+            continue
+        try:
+            wp.compile_aot_module(module, arch=arch, use_ptx=use_ptx)
+            built += 1
+        except Exception as exc:      # noqa: BLE001 - report and go on: the GPU compiles it
+            failed.append(f"{name}: {type(exc).__name__}: {exc}"[:300])
+    return built, failed
+
+
+def pack(cache: Path, dest: Path) -> list[Path]:
+    """The CUDA binaries and metadata of the cache as 15 MB parts of one tar.xz under dest."""
+    files = sorted(str(p.relative_to(cache)) for p in cache.rglob("*")
+                   if p.is_file() and p.suffix in (".cubin", ".ptx", ".meta")
+                   and any(q.suffix in (".cubin", ".ptx") for q in p.parent.iterdir()))
+    if not files:
+        raise RuntimeError(f"no CUDA binaries under {cache}: nothing to pack")
+    dest.mkdir(parents=True, exist_ok=True)
+    for old in dest.glob("warpcache.tar.xz.part*"):
+        old.unlink()
+    tar = subprocess.Popen(["tar", "-C", str(cache), "-cf", "-", "-T", "-"],
+                           stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+    xz = subprocess.Popen(["xz", "-T0", "-6"], stdin=tar.stdout, stdout=subprocess.PIPE)
+    split = subprocess.Popen(["split", "-b", "15m", "-d", "-", str(dest / "warpcache.tar.xz.part")],
+                             stdin=xz.stdout)
+    tar.stdin.write("\n".join(files).encode() + b"\n")
+    tar.stdin.close()
+    for proc, what in ((split, "split"), (xz, "xz"), (tar, "tar")):
+        if proc.wait():
+            raise RuntimeError(f"{what} failed with exit status {proc.returncode}")
+    return sorted(dest.glob("warpcache.tar.xz.part*"))
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--arch", type=int, default=90, help="CUDA compute capability (H100/H200: 90)")
+    p.add_argument("--format", choices=("cubin", "ptx"), default="cubin")
+    p.add_argument("--envs", type=int, default=2, help="envs of the CPU exercise")
+    p.add_argument("--variant", action="append", default=[], metavar="NAME:KEY=VALUE[,KEY=VALUE]",
+                   help="bench/env_steps.py variants the GPU command will time (repeatable)")
+    p.add_argument("--pack", type=Path, help="write the CUDA cache as parts into this folder")
+    args = p.parse_args(argv)
+    if not 30 <= args.arch <= 200:
+        p.error(f"--arch = {args.arch}: a CUDA compute capability as an integer, 30-200 (90 = sm_90)")
+    if args.envs < 1:
+        p.error(f"--envs = {args.envs}: at least 1")
+    if not os.environ.get("WARP_CACHE_PATH"):
+        p.error("set WARP_CACHE_PATH to the cache folder to fill (the GPU machine's layout)")
+    import warp as wp
+    wp.init()
+    t0 = time.perf_counter()
+    exercise(args.variant, args.envs)
+    t1 = time.perf_counter()
+    built, failed = compile_loaded(args.arch, args.format == "ptx")
+    t2 = time.perf_counter()
+    print(f"exercise {t1 - t0:.0f} s; compiled {built} modules for sm_{args.arch} "
+          f"({args.format}) in {t2 - t1:.0f} s; {len(failed)} failed")
+    for line in failed:
+        print("  failed:", line)
+    if args.pack:
+        parts = pack(Path(os.environ["WARP_CACHE_PATH"]), args.pack)
+        print("packed:", ", ".join(f"{q} ({q.stat().st_size / 1e6:.1f} MB)" for q in parts))
+    return 1 if failed and not built else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
