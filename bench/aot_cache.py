@@ -13,7 +13,7 @@ the device. So this script
 2. compiles each of those modules ahead of time for ``--arch`` (``wp.compile_aot_module``) into
    the cache at ``WARP_CACHE_PATH``, as the GPU machine would name it;
 3. with ``--pack DIR``, writes the CUDA half of the cache (binaries and their metadata, no
-   sources, no CPU objects) as ``DIR/warpcache.tar.xz.partNN`` (15 MB parts), the form
+   sources, no CPU objects) as ``DIR/warpcache.tar.xz.partNN`` (15 MiB parts), the form
    ``bench/gpu_train_eval.sh`` unpacks into ``WARP_CACHE_PATH``.
 
 A module the GPU builds differently (a launch with its own ``block_dim``, a kernel chosen by device
@@ -25,9 +25,10 @@ older than Warp's CUDA toolkit (driver 580 = CUDA 13.0 against Warp 1.19's 13.4 
 from __future__ import annotations
 
 import argparse
+import io
 import os
-import subprocess
 import sys
+import tarfile
 import time
 from pathlib import Path
 
@@ -67,9 +68,10 @@ def compile_loaded(arch: int, use_ptx: bool, names=None) -> tuple[int, list[str]
     return built, failed
 
 
-def pack(cache: Path, dest: Path) -> list[Path]:
-    """The CUDA binaries and metadata of the cache as 15 MB parts of one tar.xz under dest."""
-    files = sorted(str(p.relative_to(cache)) for p in cache.rglob("*")
+def pack(cache: Path, dest: Path, part_bytes: int = 15 * 2**20) -> list[Path]:
+    """The CUDA binaries and metadata of the cache as parts of one tar.xz under dest (Python's
+    tarfile and lzma: no external tools)."""
+    files = sorted(p for p in cache.rglob("*")
                    if p.is_file() and p.suffix in (".cubin", ".ptx", ".meta")
                    and any(q.suffix in (".cubin", ".ptx") for q in p.parent.iterdir()))
     if not files:
@@ -77,17 +79,16 @@ def pack(cache: Path, dest: Path) -> list[Path]:
     dest.mkdir(parents=True, exist_ok=True)
     for old in dest.glob("warpcache.tar.xz.part*"):
         old.unlink()
-    tar = subprocess.Popen(["tar", "-C", str(cache), "-cf", "-", "-T", "-"],
-                           stdin=subprocess.PIPE, stdout=subprocess.PIPE)
-    xz = subprocess.Popen(["xz", "-T0", "-6"], stdin=tar.stdout, stdout=subprocess.PIPE)
-    split = subprocess.Popen(["split", "-b", "15m", "-d", "-", str(dest / "warpcache.tar.xz.part")],
-                             stdin=xz.stdout)
-    tar.stdin.write("\n".join(files).encode() + b"\n")
-    tar.stdin.close()
-    for proc, what in ((split, "split"), (xz, "xz"), (tar, "tar")):
-        if proc.wait():
-            raise RuntimeError(f"{what} failed with exit status {proc.returncode}")
-    return sorted(dest.glob("warpcache.tar.xz.part*"))
+    buf = io.BytesIO()
+    with tarfile.open(fileobj=buf, mode="w:xz", preset=6) as tar:
+        for f in files:
+            tar.add(f, arcname=str(f.relative_to(cache)))
+    blob = buf.getvalue()
+    parts = []
+    for k in range(0, len(blob), part_bytes):
+        parts.append(dest / f"warpcache.tar.xz.part{k // part_bytes:02d}")
+        parts[-1].write_bytes(blob[k:k + part_bytes])
+    return parts
 
 
 def main(argv=None) -> int:
