@@ -195,8 +195,8 @@ class Sim:
         self._robot_box_force = wp.zeros(n, dtype=wp.float32)
         # task layer and statistics
         self.task = TaskLayer(cfg, n, dev, self.seed)
-        self.stats = _stats.EpisodeStats(n, len(REWARD_NAMES), len(COST_NAMES), dev)
-        self.stats.level.fill_(int(self.task.curriculum.level))   # the last one without curriculum
+        self.stats = _stats.EpisodeStats(n, len(REWARD_NAMES), len(COST_NAMES), dev,
+                                         level=self.task.curriculum.level)
         self.state = TorchState(a)
         self._make_result()
 

@@ -115,7 +115,7 @@ def sum_rows_norm(
 class EpisodeStats:
     """Device accumulators for the episodes that end at each step."""
 
-    def __init__(self, num_envs: int, num_rewards: int, num_costs: int, device):
+    def __init__(self, num_envs: int, num_rewards: int, num_costs: int, device, level: int = 0):
         self.num_sums = num_rewards + num_costs + 2   # TaskArrays.episode_sums columns
         self.num_cols = self.num_sums + 2             # + arrival, success
         self.r1_col = num_rewards + num_costs
@@ -126,7 +126,7 @@ class EpisodeStats:
         self.episode_mean = wp.zeros(self.num_cols, dtype=wp.float32, device=device)
         self.share_acc = wp.zeros(2, dtype=wp.float32, device=device)
         self.diverged_total = wp.zeros(1, dtype=wp.int32, device=device)
-        self.level = wp.zeros(1, dtype=wp.int32, device=device)
+        self.level = wp.full(1, level, dtype=wp.int32, device=device)   # the curriculum's
         self.share_reducer = None
         """Optional callable on the (2,) torch view of ``share_acc`` (sum of episode shares,
         episode count), applied in place before the share is read: the distributed trainer sums

@@ -136,14 +136,18 @@ def _policy_from(ckpt: dict, device) -> InferencePolicy:
     return policy
 
 
+def _require_keys(ckpt: dict, who: str) -> None:
+    missing = [k for k in REQUIRED_KEYS if k not in ckpt]
+    if missing:
+        raise ValueError(f"{who}: the checkpoint lacks {', '.join(missing)}")
+
+
 def actor_snapshot(ckpt: dict) -> dict:
     """A small copy of a learner checkpoint that :func:`load_policy` and the evaluation read:
     the actor's weights, the actor normaliser, configs, dims, iteration and counters (env steps,
     wall time); critics, optimiser, env state, RNGs and observation are left out (about 2 MB
     instead of 12 at Table I's sizes). ``policy_only`` and ``actor_only`` are set."""
-    missing = [k for k in REQUIRED_KEYS if k not in ckpt]
-    if missing:
-        raise ValueError(f"actor_snapshot: the checkpoint lacks {', '.join(missing)}")
+    _require_keys(ckpt, "actor_snapshot")
     counters = {k: v for k, v in dict(ckpt["counters"] or {}).items() if k != "stats"}
     return dict(ckpt, policy={k: v for k, v in ckpt["policy"].items() if k.startswith("actor.")},
                 cost_critic={}, critic_normalizer=None, algorithm={}, env={}, rng={}, obs=None,
@@ -155,9 +159,7 @@ def policy_checkpoint(ckpt: dict) -> dict:
     without optimiser, env state, RNGs and observation, but with both critics and the
     normalisers, so that :meth:`OnPolicyRunner.load` can warm-start training from it.
     ``policy_only`` is set."""
-    missing = [k for k in REQUIRED_KEYS if k not in ckpt]
-    if missing:
-        raise ValueError(f"policy_checkpoint: the checkpoint lacks {', '.join(missing)}")
+    _require_keys(ckpt, "policy_checkpoint")
     if ckpt.get("actor_only"):
         raise ValueError("policy_checkpoint: the checkpoint is an actor-only snapshot")
     return dict(ckpt, algorithm={}, env={}, rng={}, obs=None, policy_only=True)

@@ -92,11 +92,13 @@ def _split_overrides(items: list[str]) -> dict[str, list[str]]:
 
 
 def _configs(args):
-    """(task, sim_cfg | None, train_cfg, toy_cfg | None, checkpoint path | None)."""
-    ck_path = None
+    """(task, sim_cfg | None, train_cfg, toy_cfg | None, checkpoint path | None, whether that
+    checkpoint is a policy-only file)."""
+    ck_path, policy_only = None, False
     if args.resume is not None:
         ck_path = ckpt_io.resolve_checkpoint(args.resume)
         ck = ckpt_io.read_checkpoint(ck_path)
+        policy_only = bool(ck.get("policy_only"))
         conf = ck["configs"]
         extra = conf.get("extra") or {}
         task = extra.get("task", "push")
@@ -135,7 +137,7 @@ def _configs(args):
         sim.validate()
     if toy is not None:
         toy.validate()
-    return task, sim, train, toy, ck_path
+    return task, sim, train, toy, ck_path, policy_only
 
 
 def run_train(args: argparse.Namespace) -> int:
@@ -144,7 +146,7 @@ def run_train(args: argparse.Namespace) -> int:
     ctx = None
     t_start = time.perf_counter()
     try:
-        task, sim, train, toy, ck_path = _configs(args)
+        task, sim, train, toy, ck_path, policy_only = _configs(args)
         if args.time_limit_s is not None and args.time_limit_s <= 0:
             raise ValueError(f"--time-limit-s {args.time_limit_s}; allowed range (0, inf)")
         if distributed.world_size_from_env() > 1:
@@ -157,7 +159,7 @@ def run_train(args: argparse.Namespace) -> int:
         say = (lambda msg: print(msg, flush=True)) if main_rank else (lambda msg: None)
         if args.run_dir is not None:
             run_dir = Path(args.run_dir)
-        elif ck_path is not None and not ckpt_io.read_checkpoint(ck_path).get("policy_only"):
+        elif ck_path is not None and not policy_only:
             run_dir = ck_path.parent      # a policy file (a shipped one) starts a new run folder
         else:
             run_dir = Path("runs") / f"{task}_{time.strftime('%Y%m%d-%H%M%S')}"

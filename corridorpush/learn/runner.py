@@ -368,13 +368,7 @@ class OnPolicyRunner:
         self.env_steps = int(ck["counters"]["env_steps"])
         self.wall_time = float(ck["counters"]["wall_time"])
         saved_envs = ck["counters"].get("num_envs")
-        if warm:
-            if self.rank == 0:
-                warnings.warn(f"checkpoint {path} is policy-only: networks and normalisers "
-                              "restored, fresh optimizer, envs and curriculum from the config")
-            self._obs = None
-            self._seed(rank_seed(self.cfg.seed, self.rank, self.iteration))
-        elif self.rank == 0 and saved_envs in (None, self.num_envs):
+        if not warm and self.rank == 0 and saved_envs in (None, self.num_envs):
             # the saved env, its statistics, observation and RNG: the run continues exactly
             self.env.load_state_dict(ck["env"])
             self.stats.load_state_dict(ck["counters"]["stats"])
@@ -384,8 +378,12 @@ class OnPolicyRunner:
             ckpt_io.set_rng_state(ck["rng"])
         else:
             # another rank's (or another size of) env: keep only its rank-independent part
-            # (curriculum), start the envs from reset, fresh RNG streams for this rank
-            if self.rank == 0:
+            # (curriculum; a policy file has none), start the envs from reset, fresh RNG
+            # streams for this rank
+            if self.rank == 0 and warm:
+                warnings.warn(f"checkpoint {path} is policy-only: networks and normalisers "
+                              "restored, fresh optimizer, envs and curriculum from the config")
+            elif self.rank == 0:
                 warnings.warn(f"checkpoint {path} holds {saved_envs} envs, this run has "
                               f"{self.num_envs}: the learner state is restored, the envs "
                               "restart from reset")
