@@ -43,6 +43,7 @@ if ls /tmp/carry/warpcache/warpcache.tar.xz.part* >/dev/null 2>&1 && [ ! -d "$WA
     || { echo "kernel cache parts incomplete: compiling from scratch"; rm -rf "$WARP_CACHE_PATH"; }
 fi
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT" /tmp/runs /tmp/logs /tmp/bench
+n_cached=$(find "$WARP_CACHE_PATH" -name "*.cubin" 2>/dev/null | wc -l)   # CUDA modules the carried cache brought
 SUM="$OUT/summary.txt"
 DEV=${DEV:-cuda:0}; CMD_S=${CMD_S:-560}; ENVS=${ENVS:-4096}; BENVS=${BENVS:-1024 4096 8192}; VENVS=${VENVS:-4096}; TERRAIN=${TERRAIN:-mixed}; PRESET=${PRESET:-}
 EVAL=${EVAL:-}; post=45   # after training: the learner checkpoint split, the tarballs
@@ -76,8 +77,8 @@ if [ -n "${VARIANTS:-}" ]; then
   python3 bench/env_steps.py --device $DEV --envs $VENVS --steps ${BSTEPS:-40} --repeats ${BREPEATS:-2} --split \
       --terrain "$TERRAIN" --out /tmp/bench/variants "${vargs[@]}" > /tmp/logs/bench_variants.log 2>&1
   echo "variant bench exit $? ($(elapsed) s)" | tee -a "$SUM"; grep -a "envs \|^|" /tmp/logs/bench_variants.log | tee -a "$SUM"
-  echo "warp modules: $(grep -c '(compiled)' /tmp/logs/bench_variants.log) compiled," \
-       "$(grep -c '(cached)' /tmp/logs/bench_variants.log) from the cache" | tee -a "$SUM"
+  echo "warp kernel cache: $n_cached modules before the benchmarks, $(find "$WARP_CACHE_PATH" -name "*.cubin" 2>/dev/null | wc -l)" \
+       "after (the difference was compiled here)" | tee -a "$SUM"
   if [ -n "${PICK:-}" ]; then
     python3 - /tmp/bench/variants/env_steps.json "${PICK_FROM:-}" > /tmp/train_sets <<'PY'
 import json, sys
