@@ -80,11 +80,12 @@ if [ -n "${VARIANTS:-}" ]; then
   echo "warp kernel cache: $n_cached modules before the benchmarks, $(find "$WARP_CACHE_PATH" -name "*.cubin" 2>/dev/null | wc -l)" \
        "after (the difference was compiled here)" | tee -a "$SUM"
   if [ -n "${PICK:-}" ]; then
-    python3 - /tmp/bench/variants/env_steps.json "${PICK_FROM:-}" > /tmp/train_sets <<'PY'
+    python3 - /tmp/bench/variants/env_steps.json "${PICK_FROM:-}" "$ENVS" > /tmp/train_sets <<'PY'
 import json, sys
 allowed = sys.argv[2].split()
 rows = [r for r in json.load(open(sys.argv[1]))["rows"]
         if r.get("sane") and (not allowed or r["variant"] in allowed)]
+rows = [r for r in rows if r["envs"] == int(sys.argv[3])] or rows   # at the training's env count
 best = max(rows, key=lambda r: r["full"])
 print(" ".join("sim." + kv for kv in best["overrides"]))
 print(f"picked {best['variant']} ({best['full']:,.0f} env-steps/s)", file=sys.stderr)
