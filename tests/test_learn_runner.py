@@ -311,3 +311,45 @@ def test_rollout_stats_fall_share_and_curriculum_level():
     assert r["episode"]["fall"] == 0.5 and r["curriculum_level"] == 2.0
     st.reset()
     assert st.read()["curriculum_level"] is None
+
+
+def test_rollout_stats_episode_and_term_means_by_name():
+    """info["episode"] means are weighted by the envs that ended at each step (NaN if none
+    did), info["terms"] are averaged over envs and steps; numbers and other dtypes are taken
+    too; the whole dicts enter with a few device ops (not a few per name)."""
+    from torch.profiler import ProfilerActivity, profile
+
+    from corridorpush.learn.logger import RolloutStats
+    st = RolloutStats(4, ("c",), torch.zeros(1), torch.device("cpu"))
+    steps = [  # (done, episode means, terms)
+        ([True, False, False, False], {"a": 1.0, "b": torch.tensor(4.0)},
+         {"x": torch.tensor([1.0, 2.0, 3.0, 4.0]), "y": torch.zeros(4)}),
+        ([False, False, False, False], {"a": float("nan"), "b": torch.tensor(9.0)},
+         {"x": torch.tensor([0.0, 0.0, 0.0, 4.0]), "y": torch.ones(4, dtype=torch.float64)}),
+        ([True, True, True, False], {"a": 3.0, "b": torch.tensor(1, dtype=torch.int32)},
+         {"x": torch.ones(4), "y": torch.ones(4)}),
+    ]
+    for done, ep, terms in steps:
+        st.record(torch.zeros(4), torch.zeros(4, 1), torch.tensor(done),
+                  {"episode": ep, "terms": terms}, torch.zeros(4))
+    r = st.read()
+    assert r["episode"]["a"] == pytest.approx((1 * 1.0 + 3 * 3.0) / 4)   # the NaN step: weight 0
+    assert r["episode"]["b"] == pytest.approx((1 * 4.0 + 3 * 1.0) / 4)
+    assert r["terms"]["x"] == pytest.approx((2.5 + 1.0 + 1.0) / 3)
+    assert r["terms"]["y"] == pytest.approx(2.0 / 3)
+    st.reset()
+    st.record(torch.zeros(4), torch.zeros(4, 1), torch.zeros(4, dtype=torch.bool),
+              {"episode": {"a": torch.tensor(2.0)}}, torch.zeros(4))
+    assert math.isnan(st.read()["episode"]["a"])                        # no episode ended
+    # the Sim's layout (30 scalar views, 24 column views): a bounded number of ops a step
+    table, scal = torch.rand(4, 24), torch.rand(30)
+    info = {"episode": {f"e{i}": scal[i] for i in range(30)},
+            "terms": {f"t{i}": table[:, i] for i in range(24)}}
+    st.reset()
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        st.record(torch.zeros(4), torch.zeros(4, 1), torch.ones(4, dtype=torch.bool), info,
+                  torch.zeros(4))
+    ops = [e for e in prof.events() if e.name.startswith("aten::")
+           and (e.cpu_parent is None or not e.cpu_parent.name.startswith("aten::"))]
+    assert len(ops) < 40, sorted({e.name for e in ops})
+    assert st.read()["terms"]["t3"] == pytest.approx(float(table[:, 3].mean()))

@@ -55,8 +55,11 @@ class RolloutStats:
         # [finished return sum, finished length sum, finished count, reward sum, CaT delta sum]
         self._scalars = z(5)
         self._cost_sum, self._viol_count = z(k), z(k)
-        self._episode: dict[str, torch.Tensor] = {}   # name -> (2,) [weighted sum, weight]
-        self._terms: dict[str, torch.Tensor] = {}     # name -> () sum of per-step means
+        # one accumulator per key set (the env's keys are fixed, so one each in practice):
+        # names -> (E, 2) [weighted sum, weight] of info["episode"], (T,) sum of per-step means
+        # of info["terms"]; a whole dict enters with a few device ops, not a few per name
+        self._episode: dict[tuple[str, ...], torch.Tensor] = {}
+        self._terms: dict[tuple[str, ...], torch.Tensor] = {}
         self._level_src = None   # the env's level tensor (a view that the env keeps current)
         self.steps = 0
         self.samples = 0
@@ -74,33 +77,49 @@ class RolloutStats:
         self.ep_length *= 1.0 - done_f
         self._cost_sum += cost.sum(0)
         self._viol_count += (cost > self.thresholds).to(torch.float32).sum(0)
-        for name, v in (info.get("episode") or {}).items():
-            v = torch.as_tensor(v, dtype=torch.float32, device=self.device).reshape(())
-            w = torch.where(n_done > 0, v * n_done, torch.zeros_like(v))
-            acc = self._episode.setdefault(name, torch.zeros(2, device=self.device))
-            acc += torch.stack([w, n_done])
+        episode = dict(info.get("episode") or {})
         fall = info.get("fall")
         if fall is not None:   # share of the finished episodes that ended in a fall
-            acc = self._episode.setdefault("fall", torch.zeros(2, device=self.device))
-            acc += torch.stack([(fall.to(torch.float32) * done_f).sum(), n_done])
+            episode["fall"] = (fall.to(torch.float32) * done_f).sum() / n_done.clamp(min=1.0)
+        if episode:            # (E,) episode means of the envs that ended at this step
+            v = self._stack(episode.values(), ())
+            acc = self._episode.get(tuple(episode))
+            if acc is None:
+                acc = self._episode[tuple(episode)] = torch.zeros(len(v), 2, device=self.device)
+            acc += torch.stack([torch.where(n_done > 0, v * n_done, 0.0),
+                                n_done.expand_as(v)], 1)
         if info.get("curriculum_level") is not None:   # read at read(): the last step's level
             self._level_src = info["curriculum_level"]
-        for name, v in (info.get("terms") or {}).items():
-            v = torch.as_tensor(v, dtype=torch.float32, device=self.device)
-            self._terms[name] = self._terms.get(name, 0.0) + v.mean()
+        terms = info.get("terms") or {}
+        if terms:              # (T, N) per-env terms -> (T,) means over the envs
+            m = self._stack(terms.values(), None).reshape(len(terms), -1).mean(1)
+            acc = self._terms.get(tuple(terms))
+            self._terms[tuple(terms)] = m if acc is None else acc.add_(m)
         self.steps += 1
         self.samples += reward.shape[0]
+
+    def _stack(self, values, shape) -> torch.Tensor:
+        """float32 device tensors (or numbers) of one shape -> one stacked tensor: a single
+        device op when they already are (the Sim's views); ``shape=()`` checks scalars."""
+        vals = list(values)
+        if not all(isinstance(v, torch.Tensor) and v.dtype == torch.float32
+                   and v.device == self.device for v in vals):
+            vals = [torch.as_tensor(v, dtype=torch.float32, device=self.device) for v in vals]
+        if shape is not None:
+            vals = [v if v.shape == shape else v.reshape(shape) for v in vals]
+        return torch.stack(vals)
 
     def read(self, dist=None) -> dict:
         """Host dict of this iteration's statistics (one device->host transfer). ``dist`` (a
         ``Distributed``): of the envs of every rank (one all-reduce; the same keys on every
         rank, since every rank runs the same env code)."""
-        ep_names, term_names = list(self._episode), list(self._terms)
+        ep_names = [n for names in self._episode for n in names]
+        term_names = [n for names in self._terms for n in names]
         n_envs = self.ep_return.shape[0]
         parts = [self._scalars, self._cost_sum, self._viol_count]
-        parts += [self._episode[n] for n in ep_names]
+        parts += [acc.reshape(-1) for acc in self._episode.values()]   # [sum, weight] a name
         # per-step env means, weighted by this rank's env count: sum_r N_r mean_r / sum_r N_r
-        parts += [(self._terms[n] * n_envs).reshape(1) for n in term_names]
+        parts += [acc * n_envs for acc in self._terms.values()]
         level = (torch.zeros(1, device=self.device) if self._level_src is None else
                  torch.as_tensor(self._level_src, device=self.device).reshape(-1)[:1].float())
         parts.append(level)   # summed over ranks, divided by the rank count below

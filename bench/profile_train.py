@@ -1,0 +1,174 @@
+"""Where a training iteration's time goes: the env steps, the learner's work around them, the update.
+
+    python bench/profile_train.py --device cuda:0 --envs 4096 --iterations 3 \
+        --checkpoint corridorpush/policies/full.pt --out prof_train
+
+``bench/env_steps.py`` times ``Sim.step`` alone (random actions, no learner). In training the
+same 24 steps of an iteration also run the policy (sampling, values, cost values), the storage
+writes, the statistics and the observation normalisers, and the update follows. This script
+builds the training's own ``Sim`` and ``OnPolicyRunner`` (the preset's config, ``--set``
+overrides, optionally warm-started from a policy file so that the robot walks and pushes as in
+training), checks the physics is sane (no NaN, robots standing, contacts present), then in one
+run:
+
+* ``steps only``: the rollout's ``num_steps_per_env`` policy steps driven by the policy's mean
+  action computed once (no learner work between steps): the env's share;
+* ``iterations``: ``--iterations`` whole learning iterations (``runner.learn``), with the
+  runner's own collection / learning split;
+* under ``torch.profiler`` (one more iteration): the host-side operators by self CPU time and
+  the calls that make the host wait for the GPU (``cudaStreamSynchronize``,
+  ``cudaDeviceSynchronize``, ``cudaEventSynchronize``, blocking ``cudaMemcpy``): each of these
+  in the collection loop stalls the pipeline once per step.
+
+Writes ``profile_train.json`` and ``profile_train.md`` under ``--out``. Runs on a CPU too (no
+CUDA rows then).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import torch
+import warp as wp
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from env_steps import sanity  # noqa: E402  (the bench's settle-and-check)
+
+SYNC_CALLS = ("cudaStreamSynchronize", "cudaDeviceSynchronize", "cudaEventSynchronize",
+              "cudaMemcpy", "cudaMemcpyAsync")
+
+
+def _sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def build(args):
+    """(sim, runner) as ``corridorpush train`` builds them (no run folder, no TensorBoard)."""
+    from corridorpush.config import TrainConfig, apply_overrides, preset
+    from corridorpush.learn.runner import OnPolicyRunner
+    from corridorpush.sim import Sim
+
+    sim_cfg, train_cfg = preset(args.preset), TrainConfig()
+    sims = [s.split(".", 1)[1] for s in args.set if s.startswith("sim.")]
+    trains = [s.split(".", 1)[1] for s in args.set if s.startswith("train.")]
+    bad = [s for s in args.set if not s.startswith(("sim.", "train."))]
+    if bad:
+        raise ValueError(f"--set {bad[0]!r}: keys start with sim. or train.")
+    apply_overrides(sim_cfg, sims)
+    apply_overrides(train_cfg, trains)
+    sim_cfg.num_envs = args.envs
+    sim_cfg.validate()
+    sim = Sim(sim_cfg, num_envs=args.envs, device=args.device, seed=0, validate_actions=False)
+    runner = OnPolicyRunner(sim, train_cfg, None, sim_cfg=sim_cfg, tensorboard=False,
+                            verbose=False)
+    if args.checkpoint:
+        runner.load(args.checkpoint)
+    return sim, runner
+
+
+def time_steps_only(sim, runner, steps: int) -> float:
+    """Seconds for ``steps`` env steps under one fixed action (the policy's mean, once)."""
+    obs = sim.reset()
+    with torch.inference_mode():
+        a, _ = runner._observe(obs, update=False)
+        act = runner.alg.policy.act_inference(a).clone()
+    for _ in range(3):
+        sim.step(act)
+    _sync(runner.device)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        sim.step(act)
+    _sync(runner.device)
+    return time.perf_counter() - t0
+
+
+def profile_iteration(runner) -> dict:
+    """One ``learn`` iteration under ``torch.profiler``: top host operators, host waits."""
+    from torch.profiler import ProfilerActivity, profile
+    acts = [ProfilerActivity.CPU]
+    if runner.device.type == "cuda":
+        acts.append(ProfilerActivity.CUDA)
+    with profile(activities=acts) as prof:
+        runner.learn(1)
+    events = prof.key_averages()
+    top = sorted(events, key=lambda e: -e.self_cpu_time_total)[:15]
+    waits = {e.key: {"calls": e.count, "cpu_ms": e.self_cpu_time_total / 1e3}
+             for e in events if e.key in SYNC_CALLS}
+    return {"top_ops": [{"op": e.key, "calls": e.count, "self_cpu_ms": e.self_cpu_time_total / 1e3}
+                        for e in top],
+            "host_waits": waits}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--device", default="cuda:0")
+    p.add_argument("--envs", type=int, default=4096)
+    p.add_argument("--iterations", type=int, default=3)
+    p.add_argument("--preset", default="full")
+    p.add_argument("--checkpoint", default=None,
+                   help="policy or learner checkpoint to start from (default: fresh networks)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="sim.<field>=... or train.<field>=... (as corridorpush train --set)")
+    p.add_argument("--out", default=None)
+    args = p.parse_args(argv)
+    if args.envs < 1 or args.iterations < 1:
+        raise SystemExit(f"--envs {args.envs} and --iterations {args.iterations}: "
+                         "allowed range [1, inf)")
+    wp.config.quiet = True
+    sim, runner = build(args)
+    check = sanity(sim)
+    print(f"sanity: {check}", flush=True)
+    if not check["sane"]:
+        print("physics not sane: no timing", flush=True)
+        return 1
+    n_steps = runner.cfg.num_steps_per_env
+    t_steps = time_steps_only(sim, runner, n_steps)
+    runner._obs = None                 # the learner starts from a fresh reset
+    runner.learn(1)                    # warm-up: captures, compiles
+    recs = runner.learn(args.iterations)
+    coll = sorted(r["collection_time"] for r in recs)
+    learn = sorted(r["learn_time"] for r in recs)
+    med = lambda xs: xs[len(xs) // 2]   # noqa: E731
+    prof = profile_iteration(runner)
+    n = args.envs
+    res = {"device": torch.cuda.get_device_name(runner.device) if runner.device.type == "cuda"
+           else "cpu", "envs": n, "steps_per_iteration": n_steps,
+           "steps_only_s": t_steps, "collection_s": med(coll), "learn_s": med(learn),
+           "steps_only_env_steps_per_s": n * n_steps / t_steps,
+           "collection_env_steps_per_s": n * n_steps / med(coll),
+           "training_env_steps_per_s": n * n_steps / (med(coll) + med(learn)),
+           "learner_share_of_collection": 1.0 - t_steps / med(coll), **prof}
+    lines = [f"# Training iteration, {res['device']}, {n} envs, {n_steps} steps an iteration", "",
+             "| part | s an iteration | env-steps/s |", "|---|---:|---:|",
+             f"| {n_steps} env steps alone (fixed action) | {t_steps:.3f} | "
+             f"{res['steps_only_env_steps_per_s']:,.0f} |",
+             f"| collection (policy + env + storage + statistics) | {med(coll):.3f} | "
+             f"{res['collection_env_steps_per_s']:,.0f} |",
+             f"| update | {med(learn):.3f} | |",
+             f"| whole iteration | {med(coll) + med(learn):.3f} | "
+             f"{res['training_env_steps_per_s']:,.0f} |", "",
+             f"Learner's share of the collection time: "
+             f"{100 * res['learner_share_of_collection']:.1f} %", "",
+             "Host waits in one profiled iteration (collection and update):", ""]
+    lines += [f"* `{k}`: {v['calls']} calls, {v['cpu_ms']:.1f} ms" for k, v in
+              prof["host_waits"].items()] or ["* none"]
+    lines += ["", "| operator | calls | self CPU [ms] |", "|---|---:|---:|"]
+    lines += [f"| `{o['op']}` | {o['calls']} | {o['self_cpu_ms']:.1f} |" for o in prof["top_ops"]]
+    text = "\n".join(lines)
+    print(text, flush=True)
+    if args.out:
+        os.makedirs(args.out, exist_ok=True)
+        with open(os.path.join(args.out, "profile_train.json"), "w") as f:
+            json.dump(res, f, indent=1)
+        with open(os.path.join(args.out, "profile_train.md"), "w") as f:
+            f.write(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
