@@ -21,6 +21,8 @@
 #   SNAPSHOTS=6       bring back up to this many actor-only snapshots (about 2 MB each) of the
 #                     checkpoints this command wrote, as <run>_snapshots.tgz, for
 #                     bench/snapshot_curve.py (Table XI success against training minutes); 0: none
+#   PROFILE_TRAIN=1   bench/profile_train.py at $ENVS envs: env steps alone against the training's
+#                     collection and update (the run's SETS, picked variant and RESUME_FROM)
 #   EVAL="full noc"   Table XI for these runs (216 trials per cell), PLAY=1 the missions (Full)
 #   PACK_CACHE=1      bring Warp's kernel cache back in parts (carry them as .warpcache_a, ... next time,
 #                     in staging calls that run bench/stage_carry.sh)
@@ -92,6 +94,15 @@ print(f"picked {best['variant']} ({best['full']:,.0f} env-steps/s)", file=sys.st
 PY
     echo "training overrides picked: '$(cat /tmp/train_sets)'" | tee -a "$SUM"
   fi
+fi
+if [ -n "${PROFILE_TRAIN:-}" ]; then
+  # where a training iteration's time goes (bench/profile_train.py), with the run's config
+  pt=(); for kv in ${SETS:-} $(cat /tmp/train_sets 2>/dev/null); do pt+=(--set "$kv"); done
+  [ -n "${RESUME_FROM:-}" ] && pt+=(--checkpoint "$RESUME_FROM")
+  timeout 240 python3 bench/profile_train.py --device $DEV --envs $ENVS --preset "${PRESET:-full}" \
+      --iterations 3 --out /tmp/bench/profile_train "${pt[@]}" > /tmp/logs/profile_train.log 2>&1
+  echo "profile_train exit $? ($(elapsed) s)" | tee -a "$SUM"
+  grep -a "^|\|share\|^\* \|sanity" /tmp/logs/profile_train.log | head -n 16 | tee -a "$SUM"
 fi
 tar -C /tmp -czf "$OUT/bench.tgz" bench logs 2>/dev/null
 
