@@ -102,17 +102,21 @@ class SimConfig:
     """Newton's contact reduction for mesh and heightfield triangles (a hashtable that keeps a
     few contacts per shape pair); ``False`` hands every triangle contact to the solver (more
     rows, no reduction kernels). A speed variant of the bench."""
-    max_triangle_pairs_per_env: int = 0
-    """Capacity of Newton's heightfield/mesh triangle-pair buffer, per env (times num_envs); 0
-    leaves it to Newton, whose estimate at 4096 envs is 3 072 a world (12.6 M pairs, 896 MiB of
-    pair and contact-reduction buffers, Newton's warning on the H200) while a robot on 0.4 m
-    cells uses about 25 (27 at most under random actions, CPU, 64 envs, mixed terrain). 64 with
-    ``contact_hashtable_factor = 1`` keeps the trajectory (tested); with the factor at 0.25 the
-    hashtable is too small for it and drops contacts. An overflow drops contacts (Newton warns).
-    A speed variant of the bench: the buffers are probed every physics step."""
-    contact_hashtable_factor: float = 0.25
+    max_triangle_pairs_per_env: int = 64
+    """Capacity of Newton's heightfield/mesh triangle-pair buffer (and of its global contact
+    reducer), per env: ``max(max_triangle_pairs_per_env * num_envs, MIN_TRIANGLE_PAIRS)``
+    pairs, shared by all worlds. A robot on 0.4 m cells uses about 25 pairs (mean 24.6, at
+    most 27 a world over 64 envs under random actions; 35 with wild actions and no fall
+    terminations, 4 envs; CPU, mixed terrain), so 64 leaves 2.5 times the mean, and the floor
+    of 1 024 covers a few worlds of fallen robots. 0 leaves it to Newton, whose estimate never
+    falls below 1 000 000 pairs (3 072 a world at 4096 envs: 12.6 M pairs, 896 MiB of buffers,
+    probed every physics step). Both give the same trajectory (tested). An overflow drops
+    contacts (Newton prints a warning)."""
+    contact_hashtable_factor: float = 1.0
     """Newton's ``contact_reduction_hashtable_size_factor``: reduction-hashtable entries per
-    triangle pair of capacity (Newton's default 0.25)."""
+    triangle pair of capacity (Newton's default is 0.25, sized for its large estimate; at 64
+    pairs a world that hashtable is too small and drops contacts: the robot stands 9 mm
+    lower)."""
     nconmax: int = 64
     njmax: int = 160
     env_spacing: float = 0.0

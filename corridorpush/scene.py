@@ -31,6 +31,7 @@ from .terrain import TerrainPool, make_pool
 BODIES_PER_WORLD = 14
 COORDS_PER_WORLD = 26
 DOFS_PER_WORLD = 24
+MIN_TRIANGLE_PAIRS = 1024   # triangle-pair capacity floor (SimConfig.max_triangle_pairs_per_env)
 ROBOT_BODIES = 13
 BOX_BODY = 13
 LEGS = ("FL", "FR", "RL", "RR")
@@ -210,13 +211,14 @@ def terrain_mesh(heights: np.ndarray, half: float) -> newton.Mesh:
 def collision_pipeline(cfg: SimConfig, sc: "Scene", n: int) -> newton.CollisionPipeline:
     """Newton's collision pipeline for the scene: the explicit shape pairs of ``contact_pairs``,
     contact reduction, and the triangle-pair capacity and hashtable of ``cfg``
-    (``max_triangle_pairs_per_env`` times the ``n`` envs; 0 leaves it to Newton)."""
+    (``max_triangle_pairs_per_env`` times the ``n`` envs, at least ``MIN_TRIANGLE_PAIRS``; 0
+    leaves it to Newton)."""
     per_env = int(cfg.max_triangle_pairs_per_env)
     return newton.CollisionPipeline(
         sc.model, shape_pairs_filtered=contact_pairs(sc.model, sc.robot_shape_range,
                                                      cfg.terrain_colliders),
         reduce_contacts=bool(cfg.reduce_contacts),
-        max_triangle_pairs=per_env * n if per_env > 0 else None,
+        max_triangle_pairs=max(per_env * n, MIN_TRIANGLE_PAIRS) if per_env > 0 else None,
         contact_reduction_hashtable_size_factor=float(cfg.contact_hashtable_factor))
 
 

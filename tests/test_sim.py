@@ -386,20 +386,24 @@ def test_unreduced_triangle_contacts_rest_alike_with_more_contacts():
     assert rest[False][1] > 2 * rest[True][1]
 
 
-def test_triangle_pair_capacity_per_env():
-    """sim.max_triangle_pairs_per_env sizes Newton's triangle-pair buffer (times num_envs; Newton's
-    own estimate is 3 072 a world at 4096 envs, some 25 are used), contact_hashtable_factor its
-    reduction hashtable. 64 a world with a factor of 1 gives the trajectory of Newton's own sizes
-    on mixed terrain under random actions (a factor of 0.25 there drops contacts: the robot
-    stands 9 mm lower, CPU bench); out-of-range values raise."""
+def test_triangle_pair_capacity_per_env(monkeypatch):
+    """sim.max_triangle_pairs_per_env sizes Newton's triangle-pair buffer (times num_envs, at
+    least MIN_TRIANGLE_PAIRS; 0: Newton's own estimate, at least 1 M pairs), contact_hashtable_factor
+    its reduction hashtable. The default (64 a world, factor 1) gives the trajectory of Newton's
+    own sizes on mixed terrain under random actions (a factor of 0.25 there drops contacts: the
+    robot stands 9 mm lower, CPU bench); out-of-range values raise."""
+    import corridorpush.scene as scene
     rest = {}
     acts = torch.from_numpy(np.random.default_rng(0).uniform(-1, 1, (60, N, 12)).astype(np.float32))
-    for per_env, factor in ((0, 0.25), (64, 1.0)):
+    assert (SimConfig().max_triangle_pairs_per_env, SimConfig().contact_hashtable_factor) == (64, 1)
+    # 64 a world exactly (the floor off: as at thousands of envs), then 1 a world (the floor)
+    for per_env, factor, floor in ((0, 0.25, 1024), (64, 1.0, 0), (1, 1.0, 1024)):
+        monkeypatch.setattr(scene, "MIN_TRIANGLE_PAIRS", floor)
         cfg = quiet_cfg(max_triangle_pairs_per_env=per_env, contact_hashtable_factor=factor)
         cfg.terrain.kind = "mixed"
         sim = make(cfg)
         cap = sim.pipeline.narrow_phase.max_triangle_pairs
-        assert cap == (64 * N if per_env else cap) and cap >= 64 * N
+        assert cap >= 1_000_000 if per_env == 0 else cap == max(per_env * N, floor)
         sim.reset()
         used = 0
         for a in acts:
@@ -408,6 +412,7 @@ def test_triangle_pair_capacity_per_env():
         assert 0 < used <= 64 * N
         rest[per_env] = sim.state.base_pos.clone()
     assert (rest[0] - rest[64]).abs().max() < 1e-5
+    assert (rest[0] - rest[1]).abs().max() < 1e-5      # the floor: a few envs have room to spare
     with pytest.raises(ValueError, match=r"sim.max_triangle_pairs_per_env = -1(\.0)? is outside "
                                          r"the allowed range \[0, 100000\]"):
         SimConfig(max_triangle_pairs_per_env=-1).validate()
