@@ -52,6 +52,14 @@ class ObservationConfig:
     (box -> local goal), edge 1 the front: a corridor in any orientation then reads like the
     training corridors, which are built along the push direction (kernels/corridor.py,
     order_corridor_by_push). "given": the order in which the corridor was stored."""
+    corridor_inset: float = 0.0
+    """Safety margin [m]: the actor sees each corridor shrunk by this much on every side (each
+    vertex moved inward along its two edges, by at most half an edge: a corridor narrower than
+    twice the inset collapses to its centre line, never turns inside out). Costs, success and
+    every reported distance keep the true corridor. The policy keeps inside what it sees about
+    as well as it was trained to, so its few centimetres of overshoot then stay inside the true
+    corridor (a planner's obstacle inflation, applied at the robot); 0 (default) shows the
+    corridor as given."""
     noise: bool = True
     """Add the uniform noise of Table IX to the actor observation."""
     noise_level: float = 1.0
@@ -64,6 +72,7 @@ class ObservationConfig:
         if self.corridor_order not in ("push", "given"):
             raise ValueError(f"obs.corridor_order = {self.corridor_order!r} is not allowed; "
                              "allowed: 'push', 'given'")
+        _check_value("obs.corridor_inset", self.corridor_inset, 0.0, 0.2)
         _check_value("obs.noise_level", self.noise_level, 0.0, 10.0)
         _check_value("obs.clip", self.clip, 0.0, 1e6, lo_open=True)
 

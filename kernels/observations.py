@@ -28,7 +28,8 @@ Frames (resolutions of the paper's ambiguities, the deployment contract):
 * Object / goal positions: planar differences rotated into the heading frame; "Goal Position (Obj
   frame)" is ``p_goal - p_obj`` in the robot's heading frame (config.ACTOR_TERMS).
 * Corridor vertices: the 4 active vertices minus the robot position, in the heading frame, vertex
-  0..3 in CCW order, ``(x, y)`` each; zeroed (after noise) when ``cfg.obs.corridor_obs`` is False.
+  0..3 in CCW order, ``(x, y)`` each; zeroed (after noise) when ``cfg.obs.corridor_obs`` is False;
+  with ``cfg.obs.corridor_inset`` > 0 the vertices of the corridor shrunk by it (``inset_vertex``).
 * "Last Action": the action applied in the step just taken (``SimArrays.actions``), i.e.
   ``a_{t-1}`` from the point of view of the policy query this observation feeds.
 * Critic (Table II): velocities of the box and its x-axis in the heading frame (3-D, z kept); the
@@ -178,6 +179,23 @@ def store2(out: wp.array2d(dtype=float), i: int, off: int, v: wp.vec2):
 
 
 # ------------------------------------------------------------------------------ kernels
+@wp.func
+def edge_step(e: wp.vec2, inset: float) -> wp.vec2:
+    """``min(inset, |e| / 2)`` along edge vector ``e`` (zero for a zero-length edge)."""
+    n = wp.length(e)
+    if n > 1.0e-6:
+        return e * (wp.min(inset, 0.5 * n) / n)
+    return wp.vec2(0.0, 0.0)
+
+
+@wp.func
+def inset_vertex(prev: wp.vec2, v: wp.vec2, nxt: wp.vec2, inset: float) -> wp.vec2:
+    """Vertex ``v`` of a rectangle moved inward by ``inset`` [m] along each of its two edges
+    (to ``prev`` and to ``nxt``), by at most half that edge: the rectangle shrunk by ``inset``
+    on every side, or collapsed onto its centre line where it is narrower than twice that."""
+    return v + edge_step(nxt - v, inset) + edge_step(prev - v, inset)
+
+
 @wp.kernel
 def compute_obs_terms(
     # Data in:
@@ -203,6 +221,7 @@ def compute_obs_terms(
     local_goal_in: wp.array(dtype=wp.vec2),
     edge_dist_in: wp.array3d(dtype=float),
     edge_normal_in: wp.array2d(dtype=wp.vec2),
+    corridor_inset: float,
     # Data out:
     actor_raw_out: wp.array2d(dtype=float),
     critic_raw_out: wp.array2d(dtype=float),
@@ -234,7 +253,9 @@ def compute_obs_terms(
     store2(actor_raw_out, i, A_GOAL, planar_to_heading(yaw, p_g - p_r))
     store2(actor_raw_out, i, A_GOAL_OBJ, planar_to_heading(yaw, p_g - p_o))
     for v in range(4):
-        store2(actor_raw_out, i, A_VERTS + 2 * v, planar_to_heading(yaw, corridor_in[i, v] - p_r))
+        c_v = inset_vertex(corridor_in[i, (v + 3) % 4], corridor_in[i, v],
+                           corridor_in[i, (v + 1) % 4], corridor_inset)
+        store2(actor_raw_out, i, A_VERTS + 2 * v, planar_to_heading(yaw, c_v - p_r))
 
     # ---- critic privileged (Table II)
     qb = box_quat_in[i]
@@ -344,7 +365,7 @@ def prepare(cfg: SimConfig, device) -> ObsParams:
     once before capturing a CUDA graph; later calls with an equal config allocate nothing."""
     o = cfg.obs
     key = (str(wp.get_device(device)), bool(o.noise), float(o.noise_level), bool(o.corridor_obs),
-           float(o.clip), int(o.history_length))  # clip, history: so a change is validated
+           float(o.clip), int(o.history_length), float(o.corridor_inset))  # so a change is validated
     p = _CACHE.get(key)
     if p is not None:
         return p
@@ -390,7 +411,7 @@ def launch_observe(cfg: SimConfig, sim: SimArrays, task: TaskArrays, seed: int):
                       s.joint_vel, s.default_joint_pos, s.actions, s.foot_pos, s.box_pos,
                       s.box_quat, s.box_lin_vel, s.box_ang_vel, s.leg_contact, s.box_mass,
                       s.box_com, s.box_size, s.terrain_height, task.corridor, task.local_goal,
-                      task.edge_dist, task.edge_normal],
+                      task.edge_dist, task.edge_normal, float(cfg.obs.corridor_inset)],
               outputs=[task.actor_frame, task.critic_obs])
     wp.launch(finish_obs_frame, dim=n, device=dev,
               inputs=[p.actor_scale, p.actor_noise, p.actor_mask, p.critic_scale,

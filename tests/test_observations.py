@@ -293,3 +293,41 @@ def test_bad_input_raises():
     from corridorpush.config import ObservationConfig
     with pytest.raises(ValueError, match="obs.corridor_order = 'first'.*allowed: 'push', 'given'"):
         ObservationConfig(corridor_order="first").validate()
+
+
+def test_corridor_inset_shrinks_only_the_observed_vertices():
+    """obs.corridor_inset moves each vertex inward along its two edges: the hand case's 2 x 3 m
+    corridor seen 0.2 m smaller on every side; nothing else of the actor frame nor the critic's
+    privileged part (true edge distances) changes."""
+    x = _hand_case()
+    _, t0 = _run(x, _cfg(noise=False), "cpu")
+    _, t1 = _run(x, _cfg(noise=False, corridor_inset=0.2), "cpu")
+    f0, f1 = t0.actor_frame.numpy()[0], t1.actor_frame.numpy()[0]
+    v = A["corridor_vertices"]
+    # vertices - robot: (-0.8,-0.8), (0.8,-0.8), (0.8,1.8), (-0.8,1.8); heading (x, y) -> (y, -x)
+    np.testing.assert_allclose(f1[v], [-0.8, 0.8, -0.8, -0.8, 1.8, -0.8, 1.8, 0.8], atol=1e-5)
+    keep = np.ones(69, bool)
+    keep[v] = False
+    np.testing.assert_array_equal(f1[keep], f0[keep])
+    np.testing.assert_array_equal(t1.critic_obs.numpy()[0, :69], t0.critic_obs.numpy()[0, :69])
+    with pytest.raises(ValueError, match=r"obs.corridor_inset = 0.5 is outside the allowed range "
+                                         r"\[0.0, 0.2\]"):
+        obs.prepare(_cfg(corridor_inset=0.5), "cpu")
+
+
+@wp.kernel
+def _inset_probe(c: wp.array2d(dtype=wp.vec2), inset: float, out: wp.array2d(dtype=wp.vec2)):
+    i, k = wp.tid()
+    out[i, k] = obs.inset_vertex(c[i, (k + 3) % 4], c[i, k], c[i, (k + 1) % 4], inset)
+
+
+def test_inset_of_a_narrow_or_degenerate_corridor_never_turns_it_inside_out():
+    corr = np.array([[[0, 0], [0.3, 0], [0.3, 2], [0, 2]],          # 0.3 m wide, 2 m long
+                     [[1, 1], [1, 1], [1, 1], [1, 1]]], np.float32)   # a point
+    c = wp.array(corr, dtype=wp.vec2, device="cpu")
+    out = wp.zeros((2, 4), dtype=wp.vec2, device="cpu")
+    wp.launch(_inset_probe, dim=(2, 4), inputs=[c, 0.2], outputs=[out], device="cpu")
+    o = out.numpy()
+    np.testing.assert_allclose(o[0], [[0.15, 0.2], [0.15, 0.2], [0.15, 1.8], [0.15, 1.8]],
+                               atol=1e-6)                           # centre line, 0.2 in at ends
+    np.testing.assert_array_equal(o[1], corr[1])
