@@ -98,6 +98,17 @@ def test_contract_json_round_trip_and_strict_keys(tmp_path):
     d["corridor_order"] = "sorted"
     with pytest.raises(ValueError, match="corridor_order 'sorted'; allowed: 'push', 'given'"):
         export.PolicyContract.from_dict(d).validate()
+    # the corridor inset travels with the policy (0 in older contracts); out of range: refused
+    assert c.corridor_inset == 0.0
+    cfg = SimConfig()
+    cfg.obs.corridor_inset = 0.05
+    assert export.contract_from_config(cfg).corridor_inset == 0.05
+    d = c.to_dict()
+    del d["corridor_inset"]
+    assert export.PolicyContract.from_dict(d).corridor_inset == 0.0
+    d["corridor_inset"] = 0.5
+    with pytest.raises(ValueError, match=r"corridor_inset = 0.5; allowed range \[0, 0.2\] m"):
+        export.PolicyContract.from_dict(d).validate()
 
 
 def _edit_json(folder, **changes):

@@ -339,8 +339,10 @@ def test_imu_yaw_offset():
 
 # ------------------------------------------------------------------------------ Sim equivalence
 @pytest.mark.slow
-def test_reproduces_sim_actor_obs_over_an_episode():
-    """The Sim's own raw state through the builder = the Sim's actor observation (noise off)."""
+@pytest.mark.parametrize("inset", [0.0, 0.1])
+def test_reproduces_sim_actor_obs_over_an_episode(inset):
+    """The Sim's own raw state through the builder = the Sim's actor observation (noise off),
+    with the corridor as given and shrunk by ``obs.corridor_inset``."""
     wp = pytest.importorskip("warp")
     wp.config.quiet = True
     try:
@@ -353,7 +355,7 @@ def test_reproduces_sim_actor_obs_over_an_episode():
     cfg = SimConfig(num_envs=2)
     cfg.terrain = dataclasses.replace(cfg.terrain, kind="flat")
     cfg.rand = RandomizationConfig.off()
-    cfg.obs = dataclasses.replace(cfg.obs, noise=False)
+    cfg.obs = dataclasses.replace(cfg.obs, noise=False, corridor_inset=inset)
     # turned corridors, and the builder gets each corridor listed from a random vertex: its
     # push-direction order must relabel it exactly as the Sim does
     cfg.corridor = dataclasses.replace(cfg.corridor, random_axis_fraction=1.0)

@@ -96,6 +96,9 @@ class PolicyContract:
     """Which corridor vertex comes first: "push" (rotated so that edge 0 is on the right of the push
     direction box -> local goal, ObservationConfig.corridor_order) or "given" (as the planner lists
     them; contracts written before the field existed)."""
+    corridor_inset: float = 0.0
+    """The builder shrinks the corridor by this much on every side before the policy sees it [m]
+    (ObservationConfig.corridor_inset); 0 in contracts written before the field existed."""
     history_order: str = "oldest_first"
     joint_order: str = "model"
     frames: dict[str, str] = field(default_factory=lambda: dict(FRAMES))
@@ -136,6 +139,9 @@ class PolicyContract:
         if self.corridor_order not in ("push", "given"):
             raise ValueError(f"contract corridor_order {self.corridor_order!r}; allowed: 'push', "
                              "'given'")
+        if not 0.0 <= float(self.corridor_inset) <= 0.2:
+            raise ValueError(f"contract corridor_inset = {self.corridor_inset}; allowed range "
+                             "[0, 0.2] m")
         if self.history_order != "oldest_first" or self.joint_order != "model":
             raise ValueError(f"contract history_order {self.history_order!r} / joint_order "
                              f"{self.joint_order!r}; allowed: 'oldest_first' / 'model'")
@@ -204,7 +210,7 @@ def contract_from_config(cfg: SimConfig, xml: str | Path | None = None,
     return PolicyContract(
         obs_dim=ACTOR_FRAME_DIM * cfg.obs.history_length, frame_dim=ACTOR_FRAME_DIM,
         history_length=cfg.obs.history_length, terms=terms, corridor_obs=cfg.obs.corridor_obs,
-        corridor_order=cfg.obs.corridor_order,
+        corridor_order=cfg.obs.corridor_order, corridor_inset=float(cfg.obs.corridor_inset),
         obs_clip=cfg.obs.clip, action_dim=12, action_scale=cfg.action_scale,
         hip_scale_reduction=cfg.hip_scale_reduction, action_scales=scales,
         default_joint_pos=[float(x) for x in cfg.default_joint_pos],
@@ -389,7 +395,7 @@ def load_exported(path: str | Path, backend: str = "auto", num_threads: int = 1)
     emb = PolicyContract.from_dict(json.loads(embedded))
     for key in ("obs_dim", "frame_dim", "history_length", "terms", "action_dim", "joint_names",
                 "sdk_to_model", "default_joint_pos", "action_scales", "corridor_obs",
-                "corridor_order", "obs_clip"):
+                "corridor_order", "corridor_inset", "obs_clip"):
         if getattr(emb, key) != getattr(contract, key):
             raise ValueError(f"{fpath} was exported with {key} = {getattr(emb, key)!r} but {cpath} "
                              f"says {getattr(contract, key)!r}: policy and contract do not match")

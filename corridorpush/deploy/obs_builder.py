@@ -344,6 +344,22 @@ def _edge_normals(v: np.ndarray) -> np.ndarray:
     return out
 
 
+def inset_corridor(corridor: np.ndarray, inset: float) -> np.ndarray:
+    """The rectangle (4, 2) shrunk by ``inset`` [m] on every side: each vertex moved along its
+    two edges by ``min(inset, edge / 2)`` (``ObservationConfig.corridor_inset``, as
+    kernels/observations.py insets it; a corridor narrower than twice the inset collapses onto
+    its centre line)."""
+    c = np.asarray(corridor, float)
+    out = c.copy()
+    for k in range(4):
+        for j in ((k + 1) % 4, (k + 3) % 4):
+            e = c[j] - c[k]
+            n = float(np.linalg.norm(e))
+            if n > 1e-6:
+                out[k] += e * (min(inset, 0.5 * n) / n)
+    return out
+
+
 def push_order(corridor: np.ndarray, p_r: np.ndarray, p_o: np.ndarray,
                p_g: np.ndarray) -> np.ndarray:
     """The corridor (4, 2) with its CCW order rotated so that edge 0 is the edge whose outward
@@ -445,6 +461,8 @@ class ObservationBuilder:
         corridor = m["corridor"]
         if self.contract.corridor_order == "push":
             corridor = push_order(corridor, p_r, p_o, p_g)
+        if self.contract.corridor_inset > 0.0:
+            corridor = inset_corridor(corridor, self.contract.corridor_inset)
         t = {
             "ang_vel": m["imu_gyro"],
             "orientation_x": rz_t @ rot[:, 0],               # base x-axis in the heading frame
