@@ -60,6 +60,29 @@ def test_profile_step_cpu(tmp_path):
         mod.main(["--device", "cpu", "--steps", "0"])
 
 
+def test_profile_train_cpu(tmp_path):
+    """bench/profile_train.py on CPU at 2 envs, warm-started from the shipped policy: the env
+    steps alone, the collection and the update are timed and the profiled iteration's top
+    operators listed (no CUDA rows on a CPU); bad arguments are refused by name."""
+    spec = importlib.util.spec_from_file_location("profile_train",
+                                                  ROOT / "bench" / "profile_train.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main(["--device", "cpu", "--envs", "2", "--iterations", "1",
+                     "--checkpoint", str(ROOT / "corridorpush" / "policies" / "full.pt"),
+                     "--set", "sim.corridor.curriculum=false", "--set", "train.num_steps_per_env=4",
+                     "--out", str(tmp_path)]) == 0
+    r = json.loads((tmp_path / "profile_train.json").read_text())
+    assert r["device"] == "cpu" and r["envs"] == 2 and r["steps_per_iteration"] == 4
+    assert r["steps_only_s"] > 0 and r["collection_s"] > 0 and r["learn_s"] > 0
+    assert r["top_ops"] and all(o["calls"] > 0 for o in r["top_ops"])
+    assert "| update |" in (tmp_path / "profile_train.md").read_text()
+    with pytest.raises(SystemExit, match="--envs 0"):
+        mod.main(["--device", "cpu", "--envs", "0"])
+    with pytest.raises(ValueError, match="keys start with sim. or train."):
+        mod.main(["--device", "cpu", "--envs", "2", "--set", "obs.noise=false"])
+
+
 def test_protocol_probe_cpu(tmp_path):
     """bench/protocol_probe.py: one Table XI cell per protocol variant with the shipped policy
     (2 trials, 1 s episodes on CPU); bad input stops with the parameter named."""
