@@ -6,8 +6,9 @@
 ``bench/env_steps.py`` times ``Sim.step`` alone (random actions, no learner). In training the
 same 24 steps of an iteration also run the policy (sampling, values, cost values), the storage
 writes, the statistics and the observation normalisers, and the update follows. This script
-builds the training's own ``Sim`` and ``OnPolicyRunner`` (the preset's config, ``--set``
-overrides, optionally warm-started from a policy file so that the robot walks and pushes as in
+builds the training's own ``Sim`` and ``OnPolicyRunner`` as ``corridorpush train`` does (the
+preset's config, or a ``--checkpoint``'s saved one as a resume takes it, with ``--set``
+overrides; warm-started from that checkpoint so that the robot walks and pushes as in
 training), checks the physics is sane (no NaN, robots standing, contacts present), then in one
 run:
 
@@ -48,26 +49,28 @@ def _sync(device: torch.device) -> None:
 
 
 def build(args):
-    """(sim, runner) as ``corridorpush train`` builds them (no run folder, no TensorBoard)."""
-    from corridorpush.config import TrainConfig, apply_overrides, preset
+    """(sim, runner) as ``corridorpush train`` builds them: its own argument parser and config
+    assembly (``learn.cli._configs``), so a ``--checkpoint`` brings its saved configs as a
+    resumed training does, then the preset's or the checkpoint's config with the ``--set``
+    overrides; no run folder, no TensorBoard."""
+    from corridorpush.learn.cli import _configs, add_train_parser
     from corridorpush.learn.runner import OnPolicyRunner
     from corridorpush.sim import Sim
 
-    sim_cfg, train_cfg = preset(args.preset), TrainConfig()
-    sims = [s.split(".", 1)[1] for s in args.set if s.startswith("sim.")]
-    trains = [s.split(".", 1)[1] for s in args.set if s.startswith("train.")]
     bad = [s for s in args.set if not s.startswith(("sim.", "train."))]
     if bad:
         raise ValueError(f"--set {bad[0]!r}: keys start with sim. or train.")
-    apply_overrides(sim_cfg, sims)
-    apply_overrides(train_cfg, trains)
-    sim_cfg.num_envs = args.envs
-    sim_cfg.validate()
+    parser = argparse.ArgumentParser()
+    add_train_parser(parser.add_subparsers(dest="command", required=True))
+    argv = ["train", "--task", "push", "--preset", args.preset, "--num-envs", str(args.envs)]
+    argv += ["--resume", args.checkpoint] if args.checkpoint else []
+    argv += [a for kv in args.set for a in ("--set", kv)]
+    _, sim_cfg, train_cfg, _, ck_path, _ = _configs(parser.parse_args(argv))
     sim = Sim(sim_cfg, num_envs=args.envs, device=args.device, seed=0, validate_actions=False)
     runner = OnPolicyRunner(sim, train_cfg, None, sim_cfg=sim_cfg, tensorboard=False,
                             verbose=False)
-    if args.checkpoint:
-        runner.load(args.checkpoint)
+    if ck_path is not None:
+        runner.load(ck_path)
     return sim, runner
 
 
@@ -111,7 +114,8 @@ def main(argv=None) -> int:
     p.add_argument("--iterations", type=int, default=3)
     p.add_argument("--preset", default="full")
     p.add_argument("--checkpoint", default=None,
-                   help="policy or learner checkpoint to start from (default: fresh networks)")
+                   help="policy or learner checkpoint to start from, with its saved configs (default: the "
+                        "preset, fresh networks)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="sim.<field>=... or train.<field>=... (as corridorpush train --set)")
     p.add_argument("--out", default=None)
