@@ -150,6 +150,27 @@ def test_normalizer_against_numpy_and_skips_nonfinite_rows():
     before = (norm.mean.clone(), norm.var.clone(), norm.count.clone())
     norm.update(torch.full((2, 3), float("nan")))
     assert all(torch.equal(a, b) for a, b in zip(before, (norm.mean, norm.var, norm.count)))
+    fresh = EmpiricalNormalization(3)                  # ... nor on a normaliser that saw none
+    fresh.update(torch.full((2, 3), float("inf")))
+    assert fresh.count.item() == 0 and torch.equal(fresh.var, torch.ones(3))
+    assert torch.equal(fresh.mean, torch.zeros(3))
+
+
+def test_normalizer_update_is_a_few_ops_per_step():
+    """The runner updates two normalisers every policy step: a bounded number of device ops
+    (each one a kernel launch on a GPU), independent of the observation width."""
+    from torch.profiler import ProfilerActivity, profile
+
+    from corridorpush.learn.modules import update_normalizers
+    a, c = EmpiricalNormalization(276), EmpiricalNormalization(690)
+    xa, xc = torch.randn(8, 276), torch.randn(8, 690)
+    update_normalizers([(a, xa), (c, xc)])
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        update_normalizers([(a, xa), (c, xc)])
+    ops = [e for e in prof.events() if e.name.startswith("aten::")
+           and (e.cpu_parent is None or not e.cpu_parent.name.startswith("aten::"))
+           and e.name not in ("aten::select", "aten::slice", "aten::view")]    # views: no kernel
+    assert len(ops) <= 2 * 25, sorted(e.name for e in ops)
 
 
 def _filled_storage(T=4, N=3):

@@ -155,27 +155,29 @@ class EmpiricalNormalization(nn.Module):
             raise ValueError(f"EmpiricalNormalization.update: x of shape {tuple(x.shape)}; "
                              f"expected (B, {self.dim})")
         valid = torch.isfinite(x).all(dim=-1, keepdim=True)            # (B, 1)
-        d = torch.where(valid, x - self.mean, torch.zeros_like(x))      # x - mu_a, 0 if invalid
-        n_b = valid.sum().to(torch.float64).reshape(1)
-        return torch.cat([n_b, d.sum(0).double(), (d * d).sum(0).double()])
+        d = torch.where(valid, x - self.mean, 0.0)                      # x - mu_a, 0 if invalid
+        # one reduction over the batch for all three moments (a handful of operators a step)
+        return torch.cat([valid.to(x.dtype), d, d * d], dim=1).sum(0).double()
 
     @torch.no_grad()
     def merge(self, moments: torch.Tensor) -> None:
         """Fold batch moments ``[n_b, S1, S2]`` (of :meth:`moments`, possibly summed over
-        ranks) into the running statistics."""
-        n_b, s1, s2 = moments[0], moments[1:1 + self.dim], moments[1 + self.dim:]
-        n_b1 = n_b.clamp(min=1.0)
-        d_mean = s1 / n_b1                                  # delta = mu_b - mu_a
-        var_b = (s2 / n_b1 - d_mean ** 2).clamp(min=0.0)
-        n_a = self.count
-        n = n_a + n_b
-        n1 = n.clamp(min=1.0)
-        new_mean = self.mean.double() + d_mean * (n_b / n1)
-        new_var = (self.var.double() * (n_a / n1) + var_b * (n_b / n1)
-                   + d_mean ** 2 * (n_a * n_b / n1 ** 2))
-        keep = n_b == 0
-        self.mean.copy_(torch.where(keep, self.mean, new_mean.to(self.mean.dtype)))
-        self.var.copy_(torch.where(keep, self.var, new_var.to(self.var.dtype)))
+        ranks) into the running statistics.
+
+        With ``M2 = var n`` the rule above reduces to (``S1``, ``S2`` taken about ``mu_a``)::
+
+            n = n_a + n_b,   mu = mu_a + S1 / n,   var = (var_a n_a + S2 - S1^2 / n) / n
+
+        which leaves the statistics as they are when ``n_b = 0`` (``S1 = S2 = 0``); with
+        ``n_c = max(n, 1)`` and ``n_a = n_c - n_b`` that holds for a fresh normaliser too."""
+        n_b, s = moments[0], moments[1:].view(2, self.dim)
+        n = self.count + n_b
+        n_c = n.clamp(min=1.0)
+        inv = 1.0 / n_c
+        s1 = s[0] * inv                                                 # S1 / n
+        new_var = (self.var.double() * (n_c - n_b) + s[1]).sub_(s1 * s[0]).mul_(inv)
+        self.mean.add_(s1.to(self.mean.dtype))
+        self.var.copy_(new_var)
         self.count.copy_(n)
 
     @torch.no_grad()
