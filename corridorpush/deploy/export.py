@@ -197,7 +197,7 @@ def contract_from_config(cfg: SimConfig, xml: str | Path | None = None,
                          source: dict[str, Any] | None = None) -> PolicyContract:
     """The contract of a policy trained with ``cfg`` on the robot ``xml`` (default go2.xml)."""
     from ..robots import GO2_XML, JOINT_NAMES, SDK_JOINT_NAMES, MODEL_TO_SDK, SDK_TO_MODEL, joint_limits
-    from .obs_builder import LegKinematics
+    from .kinematics import LegKinematics
     cfg.validate()
     xml = Path(xml) if xml is not None else GO2_XML
     terms, start = [], 0
