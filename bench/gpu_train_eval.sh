@@ -62,7 +62,7 @@ if [ -n "${GPUTEST:-}" ]; then
   gputest_pid=$!
 fi
 if [ -n "${BENCH:-}" ]; then
-  python3 bench/env_steps.py --device $DEV --envs $BENVS --steps ${BSTEPS:-40} --repeats ${BREPEATS:-2} --split \
+  timeout $(( CMD_S - $(elapsed) - 30 )) python3 bench/env_steps.py --device $DEV --envs $BENVS --steps ${BSTEPS:-40} --repeats ${BREPEATS:-2} --split \
       --terrain "$TERRAIN" --out /tmp/bench/default > /tmp/logs/bench_default.log 2>&1
   echo "bench exit $? ($(elapsed) s)" | tee -a "$SUM"; grep -a "envs \|^|\|ms per\|Device" /tmp/logs/bench_default.log | tee -a "$SUM"
 fi
@@ -76,7 +76,8 @@ if [ -n "${PROFILE:-}" ]; then
 fi
 if [ -n "${VARIANTS:-}" ]; then
   vargs=(); for v in $VARIANTS; do vargs+=(--variant "$v"); done
-  python3 bench/env_steps.py --device $DEV --envs $VENVS --steps ${BSTEPS:-40} --repeats ${BREPEATS:-2} --split \
+  # bounded by the command's budget: rows finished before the limit still reach the summary
+  timeout $(( CMD_S - $(elapsed) - 30 )) python3 bench/env_steps.py --device $DEV --envs $VENVS --steps ${BSTEPS:-40} --repeats ${BREPEATS:-2} --split \
       --terrain "$TERRAIN" --out /tmp/bench/variants "${vargs[@]}" > /tmp/logs/bench_variants.log 2>&1
   echo "variant bench exit $? ($(elapsed) s)" | tee -a "$SUM"; grep -a "envs \|^|" /tmp/logs/bench_variants.log | tee -a "$SUM"
   echo "warp kernel cache: $n_cached modules before the benchmarks, $(find "$WARP_CACHE_PATH" -name "*.cubin" 2>/dev/null | wc -l)" \
