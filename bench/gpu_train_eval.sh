@@ -34,6 +34,7 @@
 set -u
 t_start=$(date +%s)
 elapsed() { echo $(( $(date +%s) - t_start )); }
+left() { local s=$(( CMD_S - $(elapsed) - ${1:-30} )); echo $(( s > 1 ? s : 1 )); }   # [s] of the budget, keeping $1 in hand
 . /tmp/devenv.sh
 export WARP_CACHE_PATH=${WARP_CACHE_PATH:-/tmp/warpcache} PYTHONPATH=$PWD:${PYTHONPATH:-}
 # a Warp kernel cache brought back from an earlier machine (PACK_CACHE=1), its parts carried in
@@ -62,7 +63,7 @@ if [ -n "${GPUTEST:-}" ]; then
   gputest_pid=$!
 fi
 if [ -n "${BENCH:-}" ]; then
-  timeout $(( CMD_S - $(elapsed) - 30 )) python3 bench/env_steps.py --device $DEV --envs $BENVS --steps ${BSTEPS:-40} --repeats ${BREPEATS:-2} --split \
+  timeout $(left) python3 bench/env_steps.py --device $DEV --envs $BENVS --steps ${BSTEPS:-40} --repeats ${BREPEATS:-2} --split \
       --terrain "$TERRAIN" --out /tmp/bench/default > /tmp/logs/bench_default.log 2>&1
   echo "bench exit $? ($(elapsed) s)" | tee -a "$SUM"; grep -a "envs \|^|\|ms per\|Device" /tmp/logs/bench_default.log | tee -a "$SUM"
 fi
@@ -77,7 +78,7 @@ fi
 if [ -n "${VARIANTS:-}" ]; then
   vargs=(); for v in $VARIANTS; do vargs+=(--variant "$v"); done
   # bounded by the command's budget: rows finished before the limit still reach the summary
-  timeout $(( CMD_S - $(elapsed) - 30 )) python3 bench/env_steps.py --device $DEV --envs $VENVS --steps ${BSTEPS:-40} --repeats ${BREPEATS:-2} --split \
+  timeout $(left) python3 bench/env_steps.py --device $DEV --envs $VENVS --steps ${BSTEPS:-40} --repeats ${BREPEATS:-2} --split \
       --terrain "$TERRAIN" --out /tmp/bench/variants "${vargs[@]}" > /tmp/logs/bench_variants.log 2>&1
   echo "variant bench exit $? ($(elapsed) s)" | tee -a "$SUM"; grep -a "envs \|^|" /tmp/logs/bench_variants.log | tee -a "$SUM"
   echo "warp kernel cache: $n_cached modules before the benchmarks, $(find "$WARP_CACHE_PATH" -name "*.cubin" 2>/dev/null | wc -l)" \
@@ -100,7 +101,7 @@ if [ -n "${PROFILE_TRAIN:-}" ]; then
   # where a training iteration's time goes (bench/profile_train.py), with the run's config
   pt=(); for kv in ${SETS:-} $(cat /tmp/train_sets 2>/dev/null); do pt+=(--set "$kv"); done
   [ -n "${RESUME_FROM:-}" ] && pt+=(--checkpoint "$RESUME_FROM")
-  timeout 240 python3 bench/profile_train.py --device $DEV --envs $ENVS --preset "${PRESET:-full}" \
+  timeout $(( $(left) < 240 ? $(left) : 240 )) python3 bench/profile_train.py --device $DEV --envs $ENVS --preset "${PRESET:-full}" \
       --iterations 3 --out /tmp/bench/profile_train "${pt[@]}" > /tmp/logs/profile_train.log 2>&1
   echo "profile_train exit $? ($(elapsed) s)" | tee -a "$SUM"
   grep -a "^|\|share\|^\* \|sanity" /tmp/logs/profile_train.log | head -n 16 | tee -a "$SUM"
@@ -116,7 +117,7 @@ if [ -n "$PRESET" ]; then
     for kv in ${SETS:-} $(cat /tmp/train_sets 2>/dev/null) sim.terrain.kind=\"$TERRAIN\"; do args+=(--set "$kv"); done
   fi
   touch /tmp/stamp_train_$NAME; sleep 1     # checkpoints newer than this are this command's
-  budget=$(( CMD_S - $(elapsed) - post ))
+  budget=$(left $post)
   echo "train $PRESET for $budget s: ${args[*]}" | tee -a "$SUM"
   python3 -m corridorpush train "${args[@]}" --time-limit-s "$budget" >> /tmp/logs/train_$NAME.log 2>&1
   echo "train exit $? at $(elapsed) s" | tee -a "$SUM"

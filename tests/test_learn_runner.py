@@ -317,7 +317,7 @@ def test_rollout_stats_episode_and_term_means_by_name():
     """info["episode"] means are weighted by the envs that ended at each step (NaN if none
     did), info["terms"] are averaged over envs and steps; numbers and other dtypes are taken
     too; the whole dicts enter with a few device ops (not a few per name)."""
-    from torch.profiler import ProfilerActivity, profile
+    from op_count import top_level_ops
 
     from corridorpush.learn.logger import RolloutStats
     st = RolloutStats(4, ("c",), torch.zeros(1), torch.device("cpu"))
@@ -346,10 +346,7 @@ def test_rollout_stats_episode_and_term_means_by_name():
     info = {"episode": {f"e{i}": scal[i] for i in range(30)},
             "terms": {f"t{i}": table[:, i] for i in range(24)}}
     st.reset()
-    with profile(activities=[ProfilerActivity.CPU]) as prof:
-        st.record(torch.zeros(4), torch.zeros(4, 1), torch.ones(4, dtype=torch.bool), info,
-                  torch.zeros(4))
-    ops = [e for e in prof.events() if e.name.startswith("aten::")
-           and (e.cpu_parent is None or not e.cpu_parent.name.startswith("aten::"))]
-    assert len(ops) < 40, sorted({e.name for e in ops})
+    ops = top_level_ops(lambda: st.record(torch.zeros(4), torch.zeros(4, 1),
+                                          torch.ones(4, dtype=torch.bool), info, torch.zeros(4)))
+    assert len(ops) < 40, sorted(set(ops))
     assert st.read()["terms"]["t3"] == pytest.approx(float(table[:, 3].mean()))

@@ -159,18 +159,14 @@ def test_normalizer_against_numpy_and_skips_nonfinite_rows():
 def test_normalizer_update_is_a_few_ops_per_step():
     """The runner updates two normalisers every policy step: a bounded number of device ops
     (each one a kernel launch on a GPU), independent of the observation width."""
-    from torch.profiler import ProfilerActivity, profile
+    from op_count import top_level_ops
 
     from corridorpush.learn.modules import update_normalizers
     a, c = EmpiricalNormalization(276), EmpiricalNormalization(690)
     xa, xc = torch.randn(8, 276), torch.randn(8, 690)
     update_normalizers([(a, xa), (c, xc)])
-    with profile(activities=[ProfilerActivity.CPU]) as prof:
-        update_normalizers([(a, xa), (c, xc)])
-    ops = [e for e in prof.events() if e.name.startswith("aten::")
-           and (e.cpu_parent is None or not e.cpu_parent.name.startswith("aten::"))
-           and e.name not in ("aten::select", "aten::slice", "aten::view")]    # views: no kernel
-    assert len(ops) <= 2 * 25, sorted(e.name for e in ops)
+    ops = top_level_ops(lambda: update_normalizers([(a, xa), (c, xc)]), views=False)
+    assert len(ops) <= 2 * 25, sorted(ops)
 
 
 def _filled_storage(T=4, N=3):
