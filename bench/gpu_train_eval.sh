@@ -123,8 +123,11 @@ if [ -n "$PRESET" ]; then
   echo "train exit $? at $(elapsed) s" | tee -a "$SUM"
   grep -a "^\[it\|rror\|Traceback" /tmp/logs/train_$NAME.log | tail -n 4 | tee -a "$SUM"
   # policy-only copy (small, ships) and a learner checkpoint without the Sim state (resumes the
-  # learner on a fresh machine), split under the 16 MiB a returned file may have
-  python3 - "$RUN/model_latest.pt" "$OUT/${NAME}_policy.pt" /tmp/${NAME}_learner.pt <<'PY'
+  # learner on a fresh machine), split under the 16 MiB a returned file may have; nothing when
+  # the run wrote no checkpoint (a stale learner file of an earlier command must not come back)
+  rm -f /tmp/${NAME}_learner.pt
+  [ -f "$RUN/model_latest.pt" ] || echo "no checkpoint in $RUN: nothing to bring back" | tee -a "$SUM"
+  [ -f "$RUN/model_latest.pt" ] && python3 - "$RUN/model_latest.pt" "$OUT/${NAME}_policy.pt" /tmp/${NAME}_learner.pt <<'PY'
 import sys, torch
 from corridorpush.learn.checkpoint import policy_checkpoint
 from corridorpush.learn.distributed import shared_env_state
@@ -134,7 +137,7 @@ learner = dict(ck, env=shared_env_state(ck["env"]), counters=dict(ck["counters"]
 torch.save(learner, sys.argv[3])
 torch.save(policy_checkpoint(ck), sys.argv[2])
 PY
-  split -b 15m -d /tmp/${NAME}_learner.pt "$OUT/${NAME}_learner.pt.part"
+  [ -f /tmp/${NAME}_learner.pt ] && split -b 15m -d /tmp/${NAME}_learner.pt "$OUT/${NAME}_learner.pt.part"
   if [ "${SNAPSHOTS:-6}" -gt 0 ]; then
     rm -rf /tmp/snap_$NAME && mkdir -p /tmp/snap_$NAME
     python3 - "$RUN" /tmp/stamp_train_$NAME "${SNAPSHOTS:-6}" /tmp/snap_$NAME <<'PY'
