@@ -29,9 +29,12 @@ value loss are left out (the cost critic is then not trained). ``cat``/``both`` 
 Learning rate: Adam, adaptive-KL rule (rsl_rl): with the KL of the minibatch before its step,
 ``lr /= 1.5`` if ``KL > 2 d_targ``, ``lr *= 1.5`` if ``0 < KL < d_targ / 2``, clamped to
 ``[1e-5, 1e-2]``. A minibatch whose loss or gradient norm is not finite is skipped (counted and
-logged, no optimiser step). The update reads loss, KL and gradient norm back once per minibatch
-(one host synchronisation each, for the NaN check and the learning-rate rule); the rollout
-itself never synchronises.
+logged, no optimiser step). Both rules run on the device: the learning rate is a 0-d tensor that
+the fused Adam reads, the rule rewrites it with ``torch.where``, and a non-finite minibatch is
+handed to Adam as ``found_inf``, which leaves parameters, moments and step count as they were
+(the skip of the per-minibatch ``if`` it replaces). So the update reads the device back twice
+(the rollout's finiteness before it, the mean losses after it), not once per minibatch; the
+rollout itself never synchronises.
 
 Several ranks (``dist``, see :mod:`corridorpush.learn.distributed`): after ``backward`` the
 gradients are averaged over the ranks together with the minibatch's loss, KL and statistics (one
@@ -156,11 +159,12 @@ class PPO:
                                               cfg.cat_tau, self.device, dist)
                     if cfg.constraint_method in ("cat", "both") else None)
         self.params = list(policy.parameters()) + list(cost_critic.parameters())
-        self.learning_rate = float(cfg.learning_rate)
-        # fused on CUDA: one kernel for the whole parameter update (the same arithmetic)
-        self.optimizer = torch.optim.Adam(self.params, lr=self.learning_rate,
-                                          weight_decay=cfg.weight_decay,
-                                          fused=torch.device(self.device).type == "cuda")
+        self.learning_rate = float(cfg.learning_rate)      # host copy, refreshed by update()
+        # fused: one kernel for the whole parameter update; it reads the learning rate from
+        # this device tensor and skips a step when ``optimizer.found_inf`` is 1
+        self._lr = torch.tensor(self.learning_rate, dtype=torch.float32, device=self.device)
+        self.optimizer = torch.optim.Adam(self.params, lr=self._lr,
+                                          weight_decay=cfg.weight_decay, fused=True)
         self.kappa = penalty_weight(0, cfg.np3o_penalty_init, cfg.np3o_penalty_growth,
                                     cfg.np3o_penalty_max)
         self.storage: RolloutStorage | None = None
@@ -240,7 +244,7 @@ class PPO:
         k = self.cost_critic.num_costs
         n_updates = cfg.num_learning_epochs * cfg.num_mini_batches
         sums = torch.zeros(6 + k, device=self.device)
-        done, skipped = 0, 0
+        done = torch.zeros((), device=self.device)
         finite = self.storage.all_finite().to(torch.float32).reshape(1)
         if self.dist is not None:                   # skip on every rank if one is not finite
             self.dist.all_reduce_min(finite)
@@ -257,25 +261,19 @@ class PPO:
                         self.params, torch.cat([torch.stack([loss.detach(), kl]), stats]))
                     loss, kl, stats = avg[0], avg[1], avg[2:]
                 grad_norm = nn.utils.clip_grad_norm_(self.params, cfg.max_grad_norm)
-                loss_v, kl_v, gn_v = torch.stack([loss.detach(), kl, grad_norm]).tolist()
-                if not (math.isfinite(loss_v) and math.isfinite(gn_v)):
-                    skipped += 1
-                    self.optimizer.zero_grad(set_to_none=True)
-                    continue
+                ok = torch.isfinite(loss.detach()) & torch.isfinite(grad_norm)
+                self.optimizer.found_inf = (~ok).to(torch.float32)    # 1: Adam skips the step
                 if cfg.schedule == "adaptive":
-                    if kl_v > 2.0 * cfg.desired_kl:
-                        self.learning_rate = max(LR_MIN, self.learning_rate / 1.5)
-                    elif 0.0 < kl_v < 0.5 * cfg.desired_kl:
-                        self.learning_rate = min(LR_MAX, self.learning_rate * 1.5)
-                    for group in self.optimizer.param_groups:
-                        group["lr"] = self.learning_rate
+                    self._adapt_learning_rate(kl, ok)
                 self.optimizer.step()
-                sums += stats
-                done += 1
-        else:
-            skipped = n_updates
+                sums += torch.where(ok, stats, 0.0)
+                done += ok
+            self.optimizer.found_inf = None
         self.storage.clear()
-        means = (sums / max(done, 1)).tolist()
+        host = torch.cat([sums / done.clamp(min=1.0), done.reshape(1),
+                          self._lr.reshape(1)]).tolist()    # the update's one read-back
+        means, n_done, self.learning_rate = host[:6 + k], int(host[6 + k]), host[7 + k]
+        skipped = n_updates - n_done if rollout_finite else n_updates
         names = ("surrogate", "value_function", "entropy", "approx_kl", "clip_fraction",
                  "cost_value_function")
         out = dict(zip(names, means[:6]))
@@ -284,6 +282,14 @@ class PPO:
         out.update(learning_rate=self.learning_rate, kappa=self.kappa, skipped_updates=skipped,
                    rollout_finite=rollout_finite)
         return out
+
+    def _adapt_learning_rate(self, kl: torch.Tensor, ok: torch.Tensor) -> None:
+        """The adaptive-KL rule on the device tensor ``self._lr`` (unchanged where not ``ok``)."""
+        d, lr = self.cfg.desired_kl, self._lr
+        down = ok & (kl > 2.0 * d)
+        up = ok & (kl > 0.0) & (kl < 0.5 * d)
+        lr.copy_(torch.where(down, (lr / 1.5).clamp(min=LR_MIN),
+                             torch.where(up, (lr * 1.5).clamp(max=LR_MAX), lr)))
 
     # ------------------------------------------------------------------ state
     def state_dict(self) -> dict:
@@ -294,8 +300,9 @@ class PPO:
         if load_optimizer:
             self.optimizer.load_state_dict(state["optimizer"])
             self.learning_rate = float(state["learning_rate"])
-            for group in self.optimizer.param_groups:
-                group["lr"] = self.learning_rate
+            self._lr.fill_(self.learning_rate)
+            for group in self.optimizer.param_groups:   # the live tensor, not the saved copy
+                group["lr"] = self._lr
         self.kappa = float(state["kappa"])
         if self.cat is not None and state.get("cat") is not None:
             self.cat.load_state_dict(state["cat"])

@@ -1,0 +1,123 @@
+"""The PPO update's rules on the device (CPU): the adaptive learning rate and the skip of a
+non-finite minibatch take the same steps as the host-side rules they replace (a reference
+loop that reads loss, KL and gradient norm back every minibatch), and the whole update reads
+the device back twice, however many minibatches it has."""
+
+import copy
+import math
+
+import pytest
+import torch
+from torch import nn
+
+from corridorpush.learn.ppo import LR_MAX, LR_MIN
+from test_learn_losses import _fill, _ppo
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+EPOCHS, MINIBATCHES = 3, 2          # 6 minibatches
+
+
+def _nan_on(alg, calls):
+    """Make ``alg._losses`` return a NaN loss on the given (0-based) calls."""
+    losses, n = alg._losses, [0]
+
+    def patched(mb):
+        loss, kl, stats = losses(mb)
+        if n[0] in calls:
+            loss = loss * float("nan")
+        n[0] += 1
+        return loss, kl, stats
+    alg._losses = patched
+
+
+def _reference_update(alg, indices):
+    """The update as a host loop (rsl_rl's form): a Python-float learning rate, one read-back
+    and an ``if`` per minibatch. Returns (learning rate, steps taken, steps skipped)."""
+    cfg = alg.cfg
+    lr = cfg.learning_rate
+    opt = torch.optim.Adam(alg.params, lr=lr, weight_decay=cfg.weight_decay, fused=True)
+    taken = skipped = 0
+    for mb in alg.storage.mini_batches(cfg.num_mini_batches, cfg.num_learning_epochs, indices):
+        loss, kl, _ = alg._losses(mb)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        gn = nn.utils.clip_grad_norm_(alg.params, cfg.max_grad_norm)
+        loss_v, kl_v, gn_v = torch.stack([loss.detach(), kl, gn]).tolist()
+        if not (math.isfinite(loss_v) and math.isfinite(gn_v)):
+            skipped += 1
+            continue
+        if kl_v > 2.0 * cfg.desired_kl:
+            lr = max(LR_MIN, lr / 1.5)
+        elif 0.0 < kl_v < 0.5 * cfg.desired_kl:
+            lr = min(LR_MAX, lr * 1.5)
+        for group in opt.param_groups:
+            group["lr"] = lr
+        opt.step()
+        taken += 1
+    alg.storage.clear()
+    return lr, taken, skipped, opt
+
+
+def _pair(**kw):
+    alg = _ppo(num_steps_per_env=6, num_mini_batches=MINIBATCHES, num_learning_epochs=EPOCHS,
+               **kw)
+    _fill(alg)
+    ref = copy.deepcopy(alg)
+    torch.manual_seed(3)
+    indices = alg.storage.batch_indices(MINIBATCHES, EPOCHS)
+    return alg, ref, indices
+
+
+@pytest.mark.parametrize("nan_calls", [(), (1, 4)])
+@pytest.mark.parametrize("desired_kl", [0.01, 1e-6, 10.0])   # target, lr falls, lr grows
+def test_device_rules_take_the_reference_steps(nan_calls, desired_kl):
+    alg, ref, indices = _pair(desired_kl=desired_kl)
+    _nan_on(alg, nan_calls)
+    _nan_on(ref, nan_calls)
+    out = alg.update(iteration=0, indices=indices)
+    lr, taken, skipped, opt = _reference_update(ref, indices)
+    assert out["skipped_updates"] == skipped == len(nan_calls)
+    assert taken == EPOCHS * MINIBATCHES - len(nan_calls)
+    assert out["learning_rate"] == pytest.approx(lr, rel=1e-6)
+    if desired_kl != 0.01:                      # the rule fired
+        assert (lr < alg.cfg.learning_rate) == (desired_kl < 0.01) and lr != alg.cfg.learning_rate
+    for a, b in zip(alg.params, ref.params):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
+    for p, q in zip(alg.params, ref.params):    # moments and step counts, skips left out
+        sa, sb = alg.optimizer.state[p], opt.state[q]
+        assert float(sa["step"]) == float(sb["step"]) == taken
+        torch.testing.assert_close(sa["exp_avg"], sb["exp_avg"], rtol=1e-5, atol=1e-7)
+        torch.testing.assert_close(sa["exp_avg_sq"], sb["exp_avg_sq"], rtol=1e-5, atol=1e-9)
+
+
+def test_every_minibatch_skipped_leaves_the_learner_as_it_was():
+    alg, _, indices = _pair(desired_kl=1e-6)
+    _nan_on(alg, range(EPOCHS * MINIBATCHES))
+    before = [p.detach().clone() for p in alg.params]
+    out = alg.update(iteration=0, indices=indices)
+    assert out["skipped_updates"] == EPOCHS * MINIBATCHES
+    assert out["learning_rate"] == pytest.approx(alg.cfg.learning_rate, rel=1e-7)
+    assert all(torch.equal(a, b) for a, b in zip(before, alg.params))
+    assert all(math.isfinite(v) for v in (out["surrogate"], out["approx_kl"]))   # means of none: 0
+    assert not alg.optimizer.state or all(float(s["step"]) == 0
+                                          for s in alg.optimizer.state.values())
+
+
+def test_update_reads_the_device_back_twice(monkeypatch):
+    counts = {}
+    for name in ("item", "tolist", "__bool__", "__float__", "__int__", "__index__", "numpy",
+                 "cpu"):
+        orig = getattr(torch.Tensor, name)
+
+        def counted(self, *a, _orig=orig, _name=name, **k):
+            counts[_name] = counts.get(_name, 0) + 1
+            return _orig(self, *a, **k)
+        monkeypatch.setattr(torch.Tensor, name, counted)
+    for minibatches in (2, 4):
+        counts.clear()
+        alg = _ppo(num_steps_per_env=8, num_mini_batches=minibatches, num_learning_epochs=3)
+        _fill(alg)
+        counts.clear()
+        alg.update(iteration=0)
+        assert sum(counts.values()) == 2, counts       # rollout finiteness, the mean losses
