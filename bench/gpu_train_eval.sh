@@ -126,8 +126,10 @@ if [ -n "$PRESET" ]; then
   # learner on a fresh machine), split under the 16 MiB a returned file may have; nothing when
   # the run wrote no checkpoint (a stale learner file of an earlier command must not come back)
   rm -f /tmp/${NAME}_learner.pt
-  [ -f "$RUN/model_latest.pt" ] || echo "no checkpoint in $RUN: nothing to bring back" | tee -a "$SUM"
-  [ -f "$RUN/model_latest.pt" ] && python3 - "$RUN/model_latest.pt" "$OUT/${NAME}_policy.pt" /tmp/${NAME}_learner.pt <<'PY'
+  if [ ! -f "$RUN/model_latest.pt" ]; then
+    echo "no checkpoint in $RUN: nothing to bring back" | tee -a "$SUM"
+  else
+    python3 - "$RUN/model_latest.pt" "$OUT/${NAME}_policy.pt" /tmp/${NAME}_learner.pt <<'PY'
 import sys, torch
 from corridorpush.learn.checkpoint import policy_checkpoint
 from corridorpush.learn.distributed import shared_env_state
@@ -137,7 +139,8 @@ learner = dict(ck, env=shared_env_state(ck["env"]), counters=dict(ck["counters"]
 torch.save(learner, sys.argv[3])
 torch.save(policy_checkpoint(ck), sys.argv[2])
 PY
-  [ -f /tmp/${NAME}_learner.pt ] && split -b 15m -d /tmp/${NAME}_learner.pt "$OUT/${NAME}_learner.pt.part"
+    split -b 15m -d /tmp/${NAME}_learner.pt "$OUT/${NAME}_learner.pt.part"
+  fi
   if [ "${SNAPSHOTS:-6}" -gt 0 ]; then
     rm -rf /tmp/snap_$NAME && mkdir -p /tmp/snap_$NAME
     python3 - "$RUN" /tmp/stamp_train_$NAME "${SNAPSHOTS:-6}" /tmp/snap_$NAME <<'PY'

@@ -33,7 +33,7 @@ def _nan_on(alg, calls):
 
 def _reference_update(alg, indices):
     """The update as a host loop (rsl_rl's form): a Python-float learning rate, one read-back
-    and an ``if`` per minibatch. Returns (learning rate, steps taken, steps skipped)."""
+    and an ``if`` per minibatch. Returns (learning rate, steps taken, steps skipped, optimiser)."""
     cfg = alg.cfg
     lr = cfg.learning_rate
     opt = torch.optim.Adam(alg.params, lr=lr, weight_decay=cfg.weight_decay, fused=True)
@@ -115,7 +115,6 @@ def test_update_reads_the_device_back_twice(monkeypatch):
             return _orig(self, *a, **k)
         monkeypatch.setattr(torch.Tensor, name, counted)
     for minibatches in (2, 4):
-        counts.clear()
         alg = _ppo(num_steps_per_env=8, num_mini_batches=minibatches, num_learning_epochs=3)
         _fill(alg)
         counts.clear()

@@ -271,7 +271,7 @@ class PPO:
             self.optimizer.found_inf = None
         self.storage.clear()
         host = torch.cat([sums / done.clamp(min=1.0), done.reshape(1),
-                          self._lr.reshape(1)]).tolist()    # the update's one read-back
+                          self._lr.reshape(1)]).tolist()    # the update's second read-back
         means, n_done, self.learning_rate = host[:6 + k], int(host[6 + k]), host[7 + k]
         skipped = n_updates - n_done if rollout_finite else n_updates
         names = ("surrogate", "value_function", "entropy", "approx_kl", "clip_fraction",
