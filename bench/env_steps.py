@@ -108,7 +108,7 @@ def time_split(sim, steps: int) -> dict:
 
     def collide():
         for _ in range(cfg.decimation):
-            sim.pipeline.collide(s0, sim.contacts)
+            sim._collide(s0)
 
     def solve():
         for i in range(cfg.decimation):

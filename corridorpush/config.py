@@ -92,6 +92,13 @@ class SimConfig:
     """``newton``: Newton's CollisionPipeline. MuJoCo's own contacts throw boxes off heightfields
     (mujoco_warp) and give no per-shape contact forces to our sensors, so they are not offered."""
     rigid_gap: float = 0.01
+    terrain_contacts: str = "newton"
+    """Who writes the robot-terrain and box-terrain contacts on a heightfield: ``newton``
+    (Newton's CollisionPipeline: GJK/MPR on each triangle prism, then contact reduction) or
+    ``probes`` (our closed-form kernels, ``kernels/terrain_contacts.py``: points of each shape
+    against the triangles near them, appended to the same contact buffer; every other pair stays
+    Newton's). A speed variant of the bench: the heightfield pairs were the larger half of the
+    GPU step (docs/simulation.md). Flat ground and the mesh collider always use Newton's."""
     terrain_colliders: str = "all"
     """Which robot shapes collide with the ground: ``all`` (every collision shape of
     robots/go2.xml) or ``low`` (feet, calves, trunk and the lower head sphere: the shapes that
@@ -164,6 +171,9 @@ class SimConfig:
         if self.terrain_colliders not in TERRAIN_COLLIDERS:
             raise ValueError(f"sim.terrain_colliders = {self.terrain_colliders!r}; allowed: "
                              + ", ".join(TERRAIN_COLLIDERS))
+        if self.terrain_contacts not in ("newton", "probes"):
+            raise ValueError(f"sim.terrain_contacts = {self.terrain_contacts!r}; allowed: "
+                             "newton, probes")
         if self.contacts != "newton":
             raise ValueError(f"sim.contacts = {self.contacts!r}; allowed: newton")
         _check_value("sim.max_triangle_pairs_per_env", self.max_triangle_pairs_per_env, 0, 100000)

@@ -208,30 +208,47 @@ def terrain_mesh(heights: np.ndarray, half: float) -> newton.Mesh:
     return newton.Mesh(verts, faces.astype(np.int32).ravel(), compute_inertia=False)
 
 
+def uses_terrain_probes(cfg: SimConfig, sc: "Scene") -> bool:
+    """Whether the terrain contacts are ours (``SimConfig.terrain_contacts = "probes"`` on a
+    heightfield terrain) rather than Newton's."""
+    return (cfg.terrain_contacts == "probes" and not sc.terrain.flat
+            and cfg.terrain.collider == "heightfield")
+
+
 def collision_pipeline(cfg: SimConfig, sc: "Scene", n: int) -> newton.CollisionPipeline:
     """Newton's collision pipeline for the scene: the explicit shape pairs of ``contact_pairs``,
     contact reduction, and the triangle-pair capacity and hashtable of ``cfg``
     (``max_triangle_pairs_per_env`` times the ``n`` envs, at least ``MIN_TRIANGLE_PAIRS``; 0
-    leaves it to Newton)."""
+    leaves it to Newton). With terrain probes the terrain pairs are left out (so the
+    triangle-pair buffer keeps only its floor) and the contact buffer holds what MuJoCo takes
+    (``nconmax`` a world): Newton's few contacts and the probes'."""
     per_env = int(cfg.max_triangle_pairs_per_env)
+    probes = uses_terrain_probes(cfg, sc)
     return newton.CollisionPipeline(
         sc.model, shape_pairs_filtered=contact_pairs(sc.model, sc.robot_shape_range,
-                                                     cfg.terrain_colliders),
+                                                     cfg.terrain_colliders,
+                                                     sc.box_shape if probes else None),
         reduce_contacts=bool(cfg.reduce_contacts),
-        max_triangle_pairs=max(per_env * n, MIN_TRIANGLE_PAIRS) if per_env > 0 else None,
+        rigid_contact_max=int(cfg.nconmax) * n if probes else None,
+        max_triangle_pairs=(MIN_TRIANGLE_PAIRS if probes else max(per_env * n, MIN_TRIANGLE_PAIRS)
+                            if per_env > 0 else None),
         contact_reduction_hashtable_size_factor=float(cfg.contact_hashtable_factor))
 
 
 def contact_pairs(model: newton.Model, robot_shape_range: np.ndarray,
-                  terrain_colliders: str) -> wp.array | None:
+                  terrain_colliders: str, probe_box_shape: np.ndarray | None = None
+                  ) -> wp.array | None:
     """The explicit broad phase's shape pairs (None: Newton's own list, every robot shape against
     the ground). ``terrain_colliders`` (``SimConfig``) names the robot shapes kept against the
-    ground (``ground`` or ``terrain``); ``robot_shape_range`` (N, 2) is ``Scene``'s; every other
-    pair is kept as it is."""
+    ground (``ground`` or ``terrain``); ``robot_shape_range`` (N, 2) is ``Scene``'s. With
+    ``probe_box_shape`` ((N,) box shapes) the terrain contacts are the probes', so every robot
+    and box shape leaves the ground's pairs. Every other pair is kept as it is."""
     from .config import TERRAIN_COLLIDERS
 
     keep = TERRAIN_COLLIDERS[terrain_colliders]
-    if keep is None:
+    if probe_box_shape is not None:
+        keep = ()
+    elif keep is None:
         return None
     names = [lbl.split("/")[-1] for lbl in model.shape_label]
     ground = np.array([n in ("ground", "terrain") for n in names])
@@ -240,6 +257,8 @@ def contact_pairs(model: newton.Model, robot_shape_range: np.ndarray,
     robot = np.zeros(len(names), bool)
     for lo, hi in robot_shape_range:
         robot[lo:hi] = True
+    if probe_box_shape is not None:
+        robot[probe_box_shape] = True
     pairs = model.shape_contact_pairs.numpy()
     a, b = pairs[:, 0], pairs[:, 1]
     other = np.where(ground[a], b, a)
@@ -265,3 +284,15 @@ def _fix_heightfield_aabbs(model: newton.Model) -> None:
         hi[i] = (src.hx * s[0], src.hy * s[1], zmax * s[2])
     model.shape_collision_aabb_lower.assign(lo)
     model.shape_collision_aabb_upper.assign(hi)
+
+
+def quiet_solver(solver) -> None:
+    """MuJoCo Warp prints a line per world when the solver or line search hits its iteration cap;
+    with thousands of worlds that floods the log (the step is still valid). Turn the prints off."""
+    m = getattr(solver, "mjw_model", None)
+    opt = getattr(m, "opt", None)
+    if opt is not None and hasattr(opt, "warn_overflow"):
+        try:
+            opt.warn_overflow = 0
+        except Exception:  # noqa: BLE001  (older mujoco_warp: leave the warnings on)
+            pass

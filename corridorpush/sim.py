@@ -30,6 +30,7 @@ from .kernels import actuation, gather, resets
 from .kernels import stats as _stats
 from .state import SimArrays, TorchState, allocate_sim_arrays, warp_fields
 from .task import TaskLayer
+from .terrain_contacts import TerrainContacts
 
 
 def _resolve_device(device) -> wp.context.Device:
@@ -42,18 +43,6 @@ def _resolve_device(device) -> wp.context.Device:
 
 _DYNAMIC = ("_kp", "_kd", "_strength", "_offset", "_lag", "_disturbance")
 """Sim attributes (Warp arrays) that belong to a resumable state."""
-
-
-def _quiet_solver(solver) -> None:
-    """MuJoCo Warp prints a line per world when the solver or line search hits its iteration cap;
-    with thousands of worlds that floods the log (the step is still valid). Turn the prints off."""
-    m = getattr(solver, "mjw_model", None)
-    opt = getattr(m, "opt", None)
-    if opt is not None and hasattr(opt, "warn_overflow"):
-        try:
-            opt.warn_overflow = 0
-        except Exception:  # noqa: BLE001  (older mujoco_warp: leave the warnings on)
-            pass
 
 
 class Sim:
@@ -119,13 +108,16 @@ class Sim:
         newton.eval_fk(model, model.joint_q, model.joint_qd, self._s0)
         self.pipeline = _scene.collision_pipeline(cfg, sc, n)
         self.contacts = self.pipeline.contacts()
+        self._heights = wp.array(sc.terrain.heights, dtype=wp.float32)
+        self._env_variant = wp.array(sc.terrain.env_variant, dtype=wp.int32)
+        self.terrain_probes = TerrainContacts.for_scene(cfg, sc, self._heights, self._env_variant)
         self.solver = newton.solvers.SolverMuJoCo(
             model, use_mujoco_contacts=False, njmax=cfg.njmax, nconmax=cfg.nconmax,
             iterations=cfg.solver_iterations, ls_iterations=cfg.solver_ls_iterations,
             cone=cfg.solver_cone, impratio=cfg.solver_impratio,
             integrator=cfg.solver_integrator)
         if cfg.quiet_solver:
-            _quiet_solver(self.solver)
+            _scene.quiet_solver(self.solver)
         # contact sensors: forces on the sensed robot shapes; trunk/head against the ground
         names = _scene.SENSED_SHAPES
         sensed = np.stack([sc.shape_index[k] for k in names], axis=1)  # (N, 19)
@@ -155,9 +147,6 @@ class Sim:
         kind[sc.obstacle_shapes.ravel()] = 4
         self._shape_kind = wp.array(kind, dtype=wp.int32)
         self._has_obstacles = sc.obstacle_shapes.size > 0
-        # terrain on device
-        self._heights = wp.array(sc.terrain.heights, dtype=wp.float32)
-        self._env_variant = wp.array(sc.terrain.env_variant, dtype=wp.int32)
         self.env_origins_wp = wp.zeros(n, dtype=wp.vec3)
         self.env_origins = wp.to_torch(self.env_origins_wp)
         # SimArrays and constants
@@ -441,6 +430,12 @@ class Sim:
                            a.foot_pos, a.foot_vel, a.foot_contact_force, a.leg_contact,
                            a.base_contact, a.terrain_height, a.foot_terrain_height])
 
+    def _collide(self, state: newton.State) -> None:
+        """This state's contacts: Newton's pipeline, then the terrain probes' (if on)."""
+        self.pipeline.collide(state, self.contacts)
+        if self.terrain_probes is not None:
+            self.terrain_probes.append(state, self.contacts)
+
     def _physics(self) -> None:
         cfg, a, r = self.cfg, self.arrays, self.cfg.rand
         s0, s1 = self._s0, self._s1
@@ -457,7 +452,7 @@ class Sim:
                 wp.launch(resets.apply_disturbance, dim=self.num_envs,
                           inputs=[_scene.BODIES_PER_WORLD, self._disturbance],
                           outputs=[src.body_f])
-            self.pipeline.collide(src, self.contacts)
+            self._collide(src)
             self.solver.step(src, dst, self.control, self.contacts, cfg.dt,
                              observables=self._observables)
         if cfg.decimation % 2 == 1:

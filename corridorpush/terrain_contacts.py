@@ -1,0 +1,170 @@
+"""Host side of the closed-form terrain contacts (``SimConfig.terrain_contacts = "probes"``).
+
+:class:`TerrainContacts` builds the probe table of ``kernels/terrain_contacts.py`` from the
+model's shapes, and after Newton's ``CollisionPipeline.collide`` appends the robot-terrain and
+box-terrain contacts to the same :class:`newton.Contacts` buffer (two launches a physics step, no
+host synchronisation, capturable). The terrain pairs are left out of Newton's pair list
+(:func:`corridorpush.scene.contact_pairs`), so every other pair (robot-box, obstacles) is still
+Newton's.
+
+Probes per shape (unit coordinates, scaled in the kernel by the shape's current scale, so each
+world's box size is its own):
+
+=========  ===========================================  ======
+shape      points                                       radius
+=========  ===========================================  ======
+sphere     centre                                       radius
+capsule    the two ends of its segment                  radius
+box        8 corners, 6 face centres                    0
+cylinder   8 points on each rim                         0
+=========  ===========================================  ======
+
+A robot has 4 foot spheres, 8 calf capsules, 5 boxes (trunk, thighs), 5 cylinders (hips, head):
+147 probes, plus 14 for the box and the grid vertices under its footprint. A probe far above the
+terrain costs a few loads; only probes within their radius plus the contact gap of a triangle
+write a contact (about 4 a standing robot, 5-9 a box resting flat).
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import warp as wp
+
+import newton
+from .kernels import terrain_contacts as _k
+
+from .config import TERRAIN_COLLIDERS, SimConfig
+
+_CYLINDER_RIM = 8
+
+
+def _unit_probes(geo: int) -> list[tuple[float, float, float]]:
+    if geo == int(newton.GeoType.SPHERE):
+        return [(0.0, 0.0, 0.0)]
+    if geo == int(newton.GeoType.CAPSULE):
+        return [(0.0, 0.0, -1.0), (0.0, 0.0, 1.0)]
+    if geo == int(newton.GeoType.BOX):
+        corners = list(itertools.product((-1.0, 1.0), repeat=3))
+        faces = [tuple(s * (i == j) for j in range(3)) for i in range(3) for s in (-1.0, 1.0)]
+        return [tuple(float(x) for x in p) for p in corners + faces]
+    if geo == int(newton.GeoType.CYLINDER):
+        t = 2.0 * np.pi * np.arange(_CYLINDER_RIM) / _CYLINDER_RIM
+        return [(float(np.cos(a)), float(np.sin(a)), z) for z in (-1.0, 1.0) for a in t]
+    raise ValueError(f"terrain probes: shape type {newton.GeoType(geo).name} is not supported "
+                     "(sphere, capsule, box, cylinder)")
+
+
+def probe_table(model: newton.Model, robot_shape_range: np.ndarray, box_shape: np.ndarray,
+                terrain_colliders: str) -> tuple[np.ndarray, np.ndarray]:
+    """(P,) int32 shape offsets in a world's robot shapes (-1: the box) and (P, 3) float32 unit
+    coordinates of every probe, for the robot shapes ``terrain_colliders`` keeps against the
+    ground and the box. World 0's shapes stand for all worlds (every world holds the same
+    robot)."""
+    types = model.shape_type.numpy()
+    names = [lbl.split("/")[-1] for lbl in model.shape_label]
+    keep = TERRAIN_COLLIDERS[terrain_colliders]
+    lo, hi = (int(x) for x in robot_shape_range[0])
+    shapes, units = [], []
+    for s in range(lo, hi):
+        if keep is not None and not any(names[s] == k or names[s].endswith("_" + k)
+                                        for k in keep):
+            continue
+        for u in _unit_probes(int(types[s])):
+            shapes.append(s - lo)
+            units.append(u)
+    for u in _unit_probes(int(types[int(box_shape[0])])):
+        shapes.append(-1)
+        units.append(u)
+    return np.asarray(shapes, np.int32), np.asarray(units, np.float32)
+
+
+def contacts_per_env(num_probes: int, window: int) -> int:
+    """Most terrain contacts one world can write: one a probe, one a grid vertex."""
+    return num_probes + window * window
+
+
+def vertex_window(max_box_edge: float, cell: float) -> int:
+    """Grid vertices along one side of the window under a cube of edge ``max_box_edge`` [m]
+    turned any way: its footprint spans at most its space diagonal, sqrt(3) edges, which holds
+    at most floor(diagonal / cell) + 1 vertices of a ``cell`` [m] grid."""
+    return int(np.floor(np.sqrt(3.0) * max_box_edge / cell)) + 1
+
+
+class TerrainContacts:
+    """Closed-form robot/box-terrain contacts appended to Newton's ``Contacts`` (see module)."""
+
+    def __init__(self, model: newton.Model, robot_shape_range: np.ndarray,
+                 box_shape: np.ndarray, heights: wp.array, env_variant: wp.array,
+                 half_size: float, cell: float, max_box_edge: float, terrain_colliders: str):
+        for geo in ("SPHERE", "CAPSULE", "CYLINDER", "BOX"):
+            if int(getattr(_k, "GEO_" + geo)) != int(getattr(newton.GeoType, geo)):
+                raise RuntimeError(f"kernels/terrain_contacts.py GEO_{geo} differs from "
+                                   f"newton.GeoType.{geo}")
+        names = [lbl.split("/")[-1] for lbl in model.shape_label]
+        worlds = model.shape_world.numpy()
+        terrain = np.full(len(robot_shape_range), -1, np.int64)
+        for s, nm in enumerate(names):
+            if nm == "terrain":
+                terrain[worlds[s]] = s
+        if (terrain < 0).any():
+            raise RuntimeError("terrain probes need a heightfield terrain shape in every world")
+        shapes, units = probe_table(model, robot_shape_range, box_shape, terrain_colliders)
+        dev = model.device
+        self.num_probes = len(shapes)
+        self.window = vertex_window(max_box_edge, cell)
+        self.per_env = contacts_per_env(self.num_probes, self.window)
+        self._model = model
+        self._n = len(robot_shape_range)
+        self._half = float(half_size)
+        self._heights = heights
+        self._env_variant = env_variant
+        self._probe_shape = wp.array(shapes, dtype=wp.int32, device=dev)
+        self._probe_u = wp.array(units, dtype=wp.vec3, device=dev)
+        self._robot_start = wp.array(robot_shape_range[:, 0].astype(np.int32), dtype=wp.int32,
+                                     device=dev)
+        self._box_shape = wp.array(box_shape.astype(np.int32), dtype=wp.int32, device=dev)
+        self._terrain_shape = wp.array(terrain.astype(np.int32), dtype=wp.int32, device=dev)
+        self._out, self._out_of = None, None      # the ContactsOut of the last buffer appended to
+
+    @classmethod
+    def for_scene(cls, cfg: SimConfig, sc, heights: wp.array, env_variant: wp.array
+                  ) -> "TerrainContacts | None":
+        """The probes of a built scene (``corridorpush.scene.Scene``) if ``cfg`` turns them on
+        (:func:`corridorpush.scene.uses_terrain_probes`), else None. ``heights`` (V, n, n) [m]
+        and ``env_variant`` (N,) are the terrain pool on the device."""
+        from .scene import uses_terrain_probes
+
+        if not uses_terrain_probes(cfg, sc):
+            return None
+        return cls(sc.model, sc.robot_shape_range, sc.box_shape, heights, env_variant,
+                   sc.terrain.half_size, cfg.terrain.resolution, float(cfg.rand.box_size[1]),
+                   cfg.terrain_colliders)
+
+    @staticmethod
+    def _outputs(contacts: newton.Contacts) -> "_k.ContactsOut":
+        c, out = contacts, _k.ContactsOut()
+        out.contact_max = c.rigid_contact_max
+        out.count = c.rigid_contact_count
+        for f in ("shape0", "shape1", "point0", "point1", "offset0", "offset1", "normal",
+                  "margin0", "margin1", "tids"):
+            setattr(out, f, getattr(c, "rigid_contact_" + f))
+        return out
+
+    def append(self, state: newton.State, contacts: newton.Contacts) -> None:
+        """Write this state's terrain contacts after the ones already in ``contacts``."""
+        m = self._model
+        if self._out is None or self._out_of is not contacts:
+            self._out, self._out_of = self._outputs(contacts), contacts
+        wp.launch(_k.probe_terrain, dim=(self._n, self.num_probes),
+                  inputs=[self._probe_shape, self._probe_u, self._robot_start, self._box_shape,
+                          self._terrain_shape, self._env_variant, self._heights, self._half,
+                          m.shape_type, m.shape_scale, m.shape_transform, m.shape_body,
+                          m.shape_margin, m.shape_gap, state.body_q],
+                  outputs=[self._out], device=m.device)
+        wp.launch(_k.box_terrain_vertices, dim=(self._n, self.window * self.window),
+                  inputs=[self.window, self._box_shape, self._terrain_shape, self._env_variant,
+                          self._heights, self._half, m.shape_scale, m.shape_transform,
+                          m.shape_body, m.shape_margin, m.shape_gap, state.body_q],
+                  outputs=[self._out], device=m.device)
