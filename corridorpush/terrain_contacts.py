@@ -127,6 +127,8 @@ class TerrainContacts:
         self._box_shape = wp.array(box_shape.astype(np.int32), dtype=wp.int32, device=dev)
         self._terrain_shape = wp.array(terrain.astype(np.int32), dtype=wp.int32, device=dev)
         self._out, self._out_of = None, None      # the ContactsOut of the last buffer appended to
+        self._top = wp.array(heights.numpy().reshape(heights.shape[0], -1).max(axis=1),
+                             dtype=wp.float32, device=dev)
 
     @classmethod
     def for_scene(cls, cfg: SimConfig, sc, heights: wp.array, env_variant: wp.array
@@ -159,8 +161,8 @@ class TerrainContacts:
             self._out, self._out_of = self._outputs(contacts), contacts
         wp.launch(_k.probe_terrain, dim=(self._n, self.num_probes),
                   inputs=[self._probe_shape, self._probe_u, self._robot_start, self._box_shape,
-                          self._terrain_shape, self._env_variant, self._heights, self._half,
-                          m.shape_type, m.shape_scale, m.shape_transform, m.shape_body,
+                          self._terrain_shape, self._env_variant, self._heights, self._top,
+                          self._half, m.shape_type, m.shape_scale, m.shape_transform, m.shape_body,
                           m.shape_margin, m.shape_gap, state.body_q],
                   outputs=[self._out], device=m.device)
         wp.launch(_k.box_terrain_vertices, dim=(self._n, self.window * self.window),

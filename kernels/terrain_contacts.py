@@ -139,6 +139,7 @@ def probe_terrain(
     terrain_shape: wp.array(dtype=wp.int32),
     env_variant: wp.array(dtype=wp.int32),
     heights: wp.array3d(dtype=wp.float32),
+    variant_top: wp.array(dtype=wp.float32),
     half: float,
     shape_type: wp.array(dtype=wp.int32),
     shape_scale: wp.array(dtype=wp.vec3),
@@ -152,7 +153,8 @@ def probe_terrain(
     out: ContactsOut,
 ):
     """Thread (w, k): probe k of world w against w's terrain; ``probe_shape[k]`` is the shape's
-    offset in the world's robot shapes, or -1 for the box."""
+    offset in the world's robot shapes, or -1 for the box; ``variant_top`` (V,) [m] is each
+    terrain variant's highest point."""
     w, k = wp.tid()
     local = probe_shape[k]
     shape = box_shape[w]
@@ -172,6 +174,8 @@ def probe_terrain(
     gap = shape_gap[shape] + shape_gap[ts]
     reach = margin_a + margin_b + gap       # a contact is written below this distance
     v = env_variant[w]
+    if p[2] - reach > variant_top[v]:
+        return                              # above the highest point of the patch (most probes)
     n = heights.shape[1]
     if n < 3:
         return
