@@ -10,18 +10,19 @@ from corridorpush.config import RandomizationConfig, SimConfig
 pytestmark = pytest.mark.skipif(not wp.is_cuda_available(), reason="needs a CUDA device")
 
 
-def _cfg():
-    cfg = SimConfig()
+def _cfg(**kw):
+    cfg = SimConfig(**kw)
     cfg.terrain.kind = "mixed"
     cfg.rand = RandomizationConfig.off()
     cfg.obs.noise = False
     return cfg
 
 
-def test_cuda_step_matches_cpu_and_stays_on_device():
+@pytest.mark.parametrize("contacts", ["newton", "probes"])
+def test_cuda_step_matches_cpu_and_stays_on_device(contacts):
     runs = {}
     for dev in ("cpu", "cuda:0"):
-        sim = cp.Sim(_cfg(), num_envs=4, device=dev, seed=0)
+        sim = cp.Sim(_cfg(terrain_contacts=contacts), num_envs=4, device=dev, seed=0)
         sim.reset()
         a = torch.zeros(4, 12, device=sim.device)
         for _ in range(25):
