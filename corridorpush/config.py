@@ -92,13 +92,15 @@ class SimConfig:
     """``newton``: Newton's CollisionPipeline. MuJoCo's own contacts throw boxes off heightfields
     (mujoco_warp) and give no per-shape contact forces to our sensors, so they are not offered."""
     rigid_gap: float = 0.01
-    terrain_contacts: str = "newton"
-    """Who writes the robot-terrain and box-terrain contacts on a heightfield: ``newton``
-    (Newton's CollisionPipeline: GJK/MPR on each triangle prism, then contact reduction) or
-    ``probes`` (our closed-form kernels, ``kernels/terrain_contacts.py``: points of each shape
-    against the triangles near them, appended to the same contact buffer; every other pair stays
-    Newton's). A speed variant of the bench: the heightfield pairs were the larger half of the
-    GPU step (docs/simulation.md). Flat ground and the mesh collider always use Newton's."""
+    terrain_contacts: str = "probes"
+    """Who writes the robot-terrain and box-terrain contacts on a heightfield: ``probes`` (our
+    closed-form kernels, ``kernels/terrain_contacts.py``: points of each shape against the
+    triangles near them, appended to Newton's contact buffer; every other pair stays Newton's)
+    or ``newton`` (Newton's CollisionPipeline: GJK/MPR on each triangle prism, then contact
+    reduction; the default until session 10). Same contact records for feet and box corners,
+    same resting heights, and the shipped policy's Table XI within noise (docs/simulation.md);
+    on the CPU the step is 1.3-1.4 times faster. Flat ground and the mesh collider always use
+    Newton's."""
     terrain_colliders: str = "all"
     """Which robot shapes collide with the ground: ``all`` (every collision shape of
     robots/go2.xml) or ``low`` (feet, calves, trunk and the lower head sphere: the shapes that

@@ -293,9 +293,10 @@ def test_episode_arrival_and_success_rates():
 
 
 def test_terrain_colliders_low_drops_only_high_shapes_against_the_ground():
-    """``terrain_colliders='low'``: hips, thighs and the head cylinder no longer meet the
-    terrain; every pair with the box stays; the robot still stands on rough ground."""
-    cfg = quiet_cfg(terrain_colliders="low")
+    """``terrain_colliders='low'`` with Newton's terrain contacts: hips, thighs and the head
+    cylinder no longer meet the terrain; every pair with the box stays; the robot still stands
+    on rough ground (the probes' table: tests/test_terrain_contacts.py)."""
+    cfg = quiet_cfg(terrain_colliders="low", terrain_contacts="newton")
     cfg.terrain.kind = "rough"
     sim = make(cfg)
     names = [lbl.split("/")[-1] for lbl in sim.model.shape_label]
@@ -374,7 +375,7 @@ def test_unreduced_triangle_contacts_rest_alike_with_more_contacts():
     contacts a world), the robot rests at the same height."""
     rest = {}
     for reduce in (True, False):
-        cfg = quiet_cfg(reduce_contacts=reduce)
+        cfg = quiet_cfg(reduce_contacts=reduce, terrain_contacts="newton")
         cfg.terrain.kind = "rough"
         sim = make(cfg)
         sim.reset()
@@ -399,7 +400,8 @@ def test_triangle_pair_capacity_per_env(monkeypatch):
     # 64 a world exactly (the floor off: as at thousands of envs), then 1 a world (the floor)
     for per_env, factor, floor in ((0, 0.25, 1024), (64, 1.0, 0), (1, 1.0, 1024)):
         monkeypatch.setattr(scene, "MIN_TRIANGLE_PAIRS", floor)
-        cfg = quiet_cfg(max_triangle_pairs_per_env=per_env, contact_hashtable_factor=factor)
+        cfg = quiet_cfg(max_triangle_pairs_per_env=per_env, contact_hashtable_factor=factor,
+                        terrain_contacts="newton")
         cfg.terrain.kind = "mixed"
         sim = make(cfg)
         cap = sim.pipeline.narrow_phase.max_triangle_pairs
