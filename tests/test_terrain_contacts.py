@@ -188,3 +188,27 @@ def test_bad_terrain_contacts_value_raises():
     # flat ground keeps Newton's plane contacts
     cfg = cfg_on("flat", "probes")
     assert cp.Sim(cfg, num_envs=1, device="cpu").terrain_probes is None
+
+
+def test_flipped_robot_ends_its_episode_as_with_newtons_contacts():
+    """Thrown up and rolled over on rough ground, each robot's episode ends by a fall (base
+    contact with the terrain, not a time-out or a divergence) at the same step with both."""
+    ends = {}
+    zero = torch.zeros(N, 12)
+    for contacts in ("newton", "probes"):
+        sim = cp.Sim(cfg_on("rough", contacts, 0.5), num_envs=N, device="cpu")
+        sim.reset()
+        for _ in range(20):
+            sim.step(zero)
+        qd = wp.to_torch(sim._s0.joint_qd).view(N, -1)
+        qd[:, 2], qd[:, 3] = 2.0, 14.0          # up at 2 m/s, rolling at 14 rad/s
+        end = np.full(N, -1)
+        for step in range(60):
+            out = sim.step(zero)
+            new = out.done.numpy().astype(bool) & (end < 0)
+            assert not out.time_out.numpy()[new].any()
+            assert int(out.info["num_diverged"].sum()) == 0
+            end[new] = step
+        assert (end >= 0).all() and torch.isfinite(sim.state.base_pos).all(), (contacts, end)
+        ends[contacts] = end
+    assert (np.abs(ends["newton"] - ends["probes"]) <= 1).all(), ends
