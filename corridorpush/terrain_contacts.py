@@ -19,10 +19,11 @@ box        8 corners, 6 face centres                    0
 cylinder   8 points on each rim                         0
 =========  ===========================================  ======
 
-A robot has 5 spheres (feet, head), 8 calf capsules, 5 boxes (trunk, thighs), 5 cylinders (hips, head):
-171 probes, plus 14 for the box and the grid vertices under its footprint. A probe far above the
-terrain costs a few loads; only probes within their radius plus the contact gap of a triangle
-write a contact (about 4 a standing robot, 5-9 a box resting flat).
+A robot has 5 spheres (feet, head), 8 calf capsules, 5 boxes (trunk, thighs) and 5 cylinders
+(hips, head): 171 probes, plus 14 for the box and the grid vertices under its footprint. A
+probe above the patch's highest point returns at once; only probes within their radius plus
+the contact gap of a triangle write a contact (about 4 a standing robot, 5-9 a box resting
+flat).
 """
 
 from __future__ import annotations

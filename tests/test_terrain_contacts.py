@@ -77,8 +77,9 @@ def test_probe_table_covers_each_shape_by_its_type():
                                    "low")
     names = [lbl.split("/")[-1] for lbl in sim.model.shape_label]
     kept = {names[s] for s in set(shapes[shapes >= 0].tolist())}
+    legs = ("FL", "FR", "RL", "RR")
     assert kept == {"trunk_collision", "head_lower"} | {
-        f"{leg}_{p}" for leg in ("FL", "FR", "RL", "RR") for p in ("calf_upper", "calf_lower", "foot")}
+        f"{leg}_{p}" for leg in legs for p in ("calf_upper", "calf_lower", "foot")}
     assert (shapes == -1).sum() == 14 and np.abs(units).max() == 1.0
     # Newton's pipeline is handed no robot or box pair with the terrain, and keeps robot-box pairs
     from corridorpush import scene
