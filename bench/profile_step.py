@@ -38,7 +38,8 @@ def stage_of(name: str) -> str:
     """Stage of a kernel from its name (Warp names kernels after their Python functions)."""
     n = name.lower()
     if any(k in n for k in ("broad_phase", "narrow", "contact", "triangle", "heightfield",
-                            "mesh", "gjk", "mpr", "aabb", "reduc", "collide", "pair")):
+                            "mesh", "gjk", "mpr", "aabb", "reduc", "collide", "pair",
+                            "probe_terrain", "box_terrain")):
         return "collision"
     if n.startswith(("memset", "memcpy", "builtin")):
         return "memory"

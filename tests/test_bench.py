@@ -55,6 +55,7 @@ def test_profile_step_cpu(tmp_path):
     assert run["sanity"]["sane"] and run["graph_ms_per_step"] > 0 and run["eager_ms_per_step"] > 0
     assert "## default, 2 envs" in (tmp_path / "profile.md").read_text()
     assert mod.stage_of("narrow_phase_heightfield_kernel") == "collision"
+    assert mod.stage_of("probe_terrain") == "collision" == mod.stage_of("box_terrain_vertices")
     assert mod.stage_of("solve_init_jaref") == "solver/other"
     with pytest.raises(SystemExit, match="--steps 0"):
         mod.main(["--device", "cpu", "--steps", "0"])
