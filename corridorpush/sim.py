@@ -3,7 +3,8 @@
 One policy step (50 Hz), all on device, captured in one graph (CUDA, and Warp's CPU graphs):
 
     actions -> shift a_t, a_{t-1}, a_{t-2}; pushes; disturbance draw
-    4 x [ clear forces; PD torques (lag); disturbance force; collide; SolverMuJoCo step ]
+    4 x [ clear forces; PD torques (lag); disturbance force; collide (Newton, terrain probes);
+          SolverMuJoCo step ]
     contact sensors -> gather SimArrays -> task.compute (corridor, rewards, costs, terminations)
     -> episode statistics of done envs -> reset done envs (spawn, FK, solver buffers, actuator
     draws) -> command resampling -> observations
