@@ -68,6 +68,8 @@ class Scene:
     """(N, 2) first and one-past-last shape index of each world's robot."""
     box_shape: np.ndarray
     """(N,) shape index of each world's box."""
+    ground_shape: np.ndarray
+    """(N,) shape index of each world's ground (plane, heightfield or mesh)."""
 
 
 def _u(rng, r, size=None):
@@ -143,6 +145,7 @@ def build_scene(cfg: SimConfig, num_envs: int, device, seed: int) -> Scene:
     obstacle_shapes = np.zeros((num_envs, n_obs), np.int64)
     robot_range = np.zeros((num_envs, 2), np.int64)
     box_shape = np.zeros(num_envs, np.int64)
+    ground_shape = np.zeros(num_envs, np.int64)
 
     for w in range(num_envs):
         mu = float(params.friction[w])
@@ -173,13 +176,14 @@ def build_scene(cfg: SimConfig, num_envs: int, device, seed: int) -> Scene:
             label="box_shape")
         ground_cfg = ShapeConfig(mu=mu, restitution=float(params.restitution[w]))
         if terrain.flat:
-            scene.add_shape_plane(width=0.0, length=0.0, cfg=ground_cfg, label="ground")
+            ground_shape[w] = scene.add_shape_plane(width=0.0, length=0.0, cfg=ground_cfg,
+                                                    label="ground")
         elif cfg.terrain.collider == "mesh":
-            scene.add_shape_mesh(-1, mesh=grounds[terrain.env_variant[w]], cfg=ground_cfg,
-                                 label="terrain")
+            ground_shape[w] = scene.add_shape_mesh(-1, mesh=grounds[terrain.env_variant[w]],
+                                                   cfg=ground_cfg, label="terrain")
         else:
-            scene.add_shape_heightfield(heightfield=grounds[terrain.env_variant[w]],
-                                        cfg=ground_cfg, label="terrain")
+            ground_shape[w] = scene.add_shape_heightfield(
+                heightfield=grounds[terrain.env_variant[w]], cfg=ground_cfg, label="terrain")
         for j, (cx, cy, sx, sy, hz, yaw) in enumerate(cfg.obstacles):
             obstacle_shapes[w, j] = scene.add_shape_box(
                 -1, xform=wp.transform((cx, cy, 0.5 * hz), wp.quat_rpy(0.0, 0.0, yaw)),
@@ -190,7 +194,8 @@ def build_scene(cfg: SimConfig, num_envs: int, device, seed: int) -> Scene:
     model = scene.finalize(device=device)
     if not terrain.flat and cfg.contacts == "newton":
         _fix_heightfield_aabbs(model)
-    return Scene(model, params, terrain, shape_index, obstacle_shapes, robot_range, box_shape)
+    return Scene(model, params, terrain, shape_index, obstacle_shapes, robot_range, box_shape,
+                 ground_shape)
 
 
 def terrain_mesh(heights: np.ndarray, half: float) -> newton.Mesh:
@@ -224,14 +229,19 @@ def collision_pipeline(cfg: SimConfig, sc: "Scene", n: int) -> newton.CollisionP
     (``nconmax`` a world): Newton's few contacts and the probes'."""
     per_env = int(cfg.max_triangle_pairs_per_env)
     probes = uses_terrain_probes(cfg, sc)
+    if probes:
+        triangle_pairs = MIN_TRIANGLE_PAIRS        # no terrain pair is Newton's
+    elif per_env > 0:
+        triangle_pairs = max(per_env * n, MIN_TRIANGLE_PAIRS)
+    else:
+        triangle_pairs = None                      # Newton's own estimate
     return newton.CollisionPipeline(
         sc.model, shape_pairs_filtered=contact_pairs(sc.model, sc.robot_shape_range,
                                                      cfg.terrain_colliders,
                                                      sc.box_shape if probes else None),
         reduce_contacts=bool(cfg.reduce_contacts),
         rigid_contact_max=int(cfg.nconmax) * n if probes else None,
-        max_triangle_pairs=(MIN_TRIANGLE_PAIRS if probes else max(per_env * n, MIN_TRIANGLE_PAIRS)
-                            if per_env > 0 else None),
+        max_triangle_pairs=triangle_pairs,
         contact_reduction_hashtable_size_factor=float(cfg.contact_hashtable_factor))
 
 

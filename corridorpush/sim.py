@@ -111,7 +111,8 @@ class Sim:
         self.contacts = self.pipeline.contacts()
         self._heights = wp.array(sc.terrain.heights, dtype=wp.float32)
         self._env_variant = wp.array(sc.terrain.env_variant, dtype=wp.int32)
-        self.terrain_probes = TerrainContacts.for_scene(cfg, sc, self._heights, self._env_variant)
+        self.terrain_probes = TerrainContacts.for_scene(cfg, sc, self._heights, self._env_variant,
+                                                        self.contacts)
         self.solver = newton.solvers.SolverMuJoCo(
             model, use_mujoco_contacts=False, njmax=cfg.njmax, nconmax=cfg.nconmax,
             iterations=cfg.solver_iterations, ls_iterations=cfg.solver_ls_iterations,
@@ -122,8 +123,7 @@ class Sim:
         # contact sensors: forces on the sensed robot shapes; trunk/head against the ground
         names = _scene.SENSED_SHAPES
         sensed = np.stack([sc.shape_index[k] for k in names], axis=1)  # (N, 19)
-        ground = [i for i, lbl in enumerate(model.shape_label) if lbl.split("/")[-1] in
-                  ("ground", "terrain")]
+        ground = sorted(sc.ground_shape.tolist())
         self._sensor = newton.sensors.SensorContact(
             model, sensing_shapes=sorted(sensed.ravel().tolist()), measure_total=True,
             request_contact_attributes=False)
@@ -435,7 +435,7 @@ class Sim:
         """This state's contacts: Newton's pipeline, then the terrain probes' (if on)."""
         self.pipeline.collide(state, self.contacts)
         if self.terrain_probes is not None:
-            self.terrain_probes.append(state, self.contacts)
+            self.terrain_probes.append(state)
 
     def _physics(self) -> None:
         cfg, a, r = self.cfg, self.arrays, self.cfg.rand

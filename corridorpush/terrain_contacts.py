@@ -94,80 +94,63 @@ def vertex_window(max_box_edge: float, cell: float) -> int:
 
 
 class TerrainContacts:
-    """Closed-form robot/box-terrain contacts appended to Newton's ``Contacts`` (see module)."""
+    """Closed-form robot/box-terrain contacts appended to one Newton ``Contacts`` buffer (see
+    module). Built by :meth:`for_scene`."""
 
-    def __init__(self, model: newton.Model, robot_shape_range: np.ndarray,
-                 box_shape: np.ndarray, heights: wp.array, env_variant: wp.array,
-                 half_size: float, cell: float, max_box_edge: float, terrain_colliders: str):
-        for geo in ("SPHERE", "CAPSULE", "CYLINDER", "BOX"):
-            if int(getattr(_k, "GEO_" + geo)) != int(getattr(newton.GeoType, geo)):
-                raise RuntimeError(f"kernels/terrain_contacts.py GEO_{geo} differs from "
-                                   f"newton.GeoType.{geo}")
-        names = [lbl.split("/")[-1] for lbl in model.shape_label]
-        worlds = model.shape_world.numpy()
-        terrain = np.full(len(robot_shape_range), -1, np.int64)
-        for s, nm in enumerate(names):
-            if nm == "terrain":
-                terrain[worlds[s]] = s
-        if (terrain < 0).any():
-            raise RuntimeError("terrain probes need a heightfield terrain shape in every world")
-        shapes, units = probe_table(model, robot_shape_range, box_shape, terrain_colliders)
-        dev = model.device
+    def __init__(self, sc, cfg: SimConfig, heights: wp.array, env_variant: wp.array,
+                 contacts: newton.Contacts):
+        model, dev = sc.model, sc.model.device
+        shapes, units = probe_table(model, sc.robot_shape_range, sc.box_shape,
+                                    cfg.terrain_colliders)
         self.num_probes = len(shapes)
-        self.window = vertex_window(max_box_edge, cell)
+        self.window = vertex_window(float(cfg.rand.box_size[1]), cfg.terrain.resolution)
         self.per_env = contacts_per_env(self.num_probes, self.window)
-        self._model = model
-        self._n = len(robot_shape_range)
-        self._half = float(half_size)
-        self._heights = heights
-        self._env_variant = env_variant
+        self._n = len(sc.robot_shape_range)
+        self._device = dev
         self._probe_shape = wp.array(shapes, dtype=wp.int32, device=dev)
         self._probe_u = wp.array(units, dtype=wp.vec3, device=dev)
-        self._robot_start = wp.array(robot_shape_range[:, 0].astype(np.int32), dtype=wp.int32,
-                                     device=dev)
-        self._box_shape = wp.array(box_shape.astype(np.int32), dtype=wp.int32, device=dev)
-        self._terrain_shape = wp.array(terrain.astype(np.int32), dtype=wp.int32, device=dev)
-        self._out, self._out_of = None, None      # the ContactsOut of the last buffer appended to
-        self._top = wp.array(heights.numpy().reshape(heights.shape[0], -1).max(axis=1),
-                             dtype=wp.float32, device=dev)
+        self._robot_start = wp.array(sc.robot_shape_range[:, 0].astype(np.int32),
+                                     dtype=wp.int32, device=dev)
+        top = sc.terrain.heights.reshape(sc.terrain.heights.shape[0], -1).max(axis=1)
+        scene = _k.TerrainScene()
+        scene.box_shape = wp.array(sc.box_shape.astype(np.int32), dtype=wp.int32, device=dev)
+        scene.terrain_shape = wp.array(sc.ground_shape.astype(np.int32), dtype=wp.int32,
+                                       device=dev)
+        scene.env_variant = env_variant
+        scene.heights = heights
+        scene.variant_top = wp.array(top, dtype=wp.float32, device=dev)
+        scene.half = float(sc.terrain.half_size)
+        for f in ("shape_type", "shape_scale", "shape_transform", "shape_body", "shape_margin",
+                  "shape_gap"):
+            setattr(scene, f, getattr(model, f))
+        self._scene = scene
+        out = _k.ContactsOut()
+        out.contact_max = contacts.rigid_contact_max
+        out.count = contacts.rigid_contact_count
+        for f in ("shape0", "shape1", "point0", "point1", "offset0", "offset1", "normal",
+                  "margin0", "margin1", "tids"):
+            setattr(out, f, getattr(contacts, "rigid_contact_" + f))
+        self._out = out
 
     @classmethod
-    def for_scene(cls, cfg: SimConfig, sc, heights: wp.array, env_variant: wp.array
-                  ) -> "TerrainContacts | None":
-        """The probes of a built scene (``corridorpush.scene.Scene``) if ``cfg`` turns them on
-        (:func:`corridorpush.scene.uses_terrain_probes`), else None. ``heights`` (V, n, n) [m]
-        and ``env_variant`` (N,) are the terrain pool on the device."""
+    def for_scene(cls, cfg: SimConfig, sc, heights: wp.array, env_variant: wp.array,
+                  contacts: newton.Contacts) -> "TerrainContacts | None":
+        """The probes of a built scene (``corridorpush.scene.Scene``) writing into
+        ``contacts`` if ``cfg`` turns them on (:func:`corridorpush.scene.uses_terrain_probes`),
+        else None. ``heights`` (V, n, n) [m] and ``env_variant`` (N,) are the terrain pool on
+        the device."""
         from .scene import uses_terrain_probes
 
         if not uses_terrain_probes(cfg, sc):
             return None
-        return cls(sc.model, sc.robot_shape_range, sc.box_shape, heights, env_variant,
-                   sc.terrain.half_size, cfg.terrain.resolution, float(cfg.rand.box_size[1]),
-                   cfg.terrain_colliders)
+        return cls(sc, cfg, heights, env_variant, contacts)
 
-    @staticmethod
-    def _outputs(contacts: newton.Contacts) -> "_k.ContactsOut":
-        c, out = contacts, _k.ContactsOut()
-        out.contact_max = c.rigid_contact_max
-        out.count = c.rigid_contact_count
-        for f in ("shape0", "shape1", "point0", "point1", "offset0", "offset1", "normal",
-                  "margin0", "margin1", "tids"):
-            setattr(out, f, getattr(c, "rigid_contact_" + f))
-        return out
-
-    def append(self, state: newton.State, contacts: newton.Contacts) -> None:
-        """Write this state's terrain contacts after the ones already in ``contacts``."""
-        m = self._model
-        if self._out is None or self._out_of is not contacts:
-            self._out, self._out_of = self._outputs(contacts), contacts
+    def append(self, state: newton.State) -> None:
+        """Write this state's terrain contacts after the ones already in the buffer."""
         wp.launch(_k.probe_terrain, dim=(self._n, self.num_probes),
-                  inputs=[self._probe_shape, self._probe_u, self._robot_start, self._box_shape,
-                          self._terrain_shape, self._env_variant, self._heights, self._top,
-                          self._half, m.shape_type, m.shape_scale, m.shape_transform, m.shape_body,
-                          m.shape_margin, m.shape_gap, state.body_q],
-                  outputs=[self._out], device=m.device)
+                  inputs=[self._probe_shape, self._probe_u, self._robot_start, self._scene,
+                          state.body_q],
+                  outputs=[self._out], device=self._device)
         wp.launch(_k.box_terrain_vertices, dim=(self._n, self.window * self.window),
-                  inputs=[self.window, self._box_shape, self._terrain_shape, self._env_variant,
-                          self._heights, self._half, m.shape_scale, m.shape_transform,
-                          m.shape_body, m.shape_margin, m.shape_gap, state.body_q],
-                  outputs=[self._out], device=m.device)
+                  inputs=[self.window, self._scene, state.body_q], outputs=[self._out],
+                  device=self._device)

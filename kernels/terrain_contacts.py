@@ -29,10 +29,32 @@ from __future__ import annotations
 
 import warp as wp
 
-GEO_SPHERE = wp.constant(3)    # newton.GeoType values (checked in corridorpush/terrain_contacts.py)
-GEO_CAPSULE = wp.constant(4)
-GEO_CYLINDER = wp.constant(6)
-GEO_BOX = wp.constant(7)
+import newton
+
+GEO_SPHERE = wp.constant(int(newton.GeoType.SPHERE))
+GEO_CAPSULE = wp.constant(int(newton.GeoType.CAPSULE))
+GEO_CYLINDER = wp.constant(int(newton.GeoType.CYLINDER))
+
+
+@wp.struct
+class TerrainScene:
+    """What both kernels read of the scene (constant): per world (N,) its box and terrain
+    shapes and terrain variant; the variants' heights (V, n, n) [m] and highest points (V,) [m]
+    on a grid of half extent ``half`` [m]; Newton's per-shape type, scale, shape-to-body
+    transform, body, margin [m] and contact gap [m]."""
+
+    box_shape: wp.array(dtype=wp.int32)
+    terrain_shape: wp.array(dtype=wp.int32)
+    env_variant: wp.array(dtype=wp.int32)
+    heights: wp.array3d(dtype=wp.float32)
+    variant_top: wp.array(dtype=wp.float32)
+    half: float
+    shape_type: wp.array(dtype=wp.int32)
+    shape_scale: wp.array(dtype=wp.vec3)
+    shape_transform: wp.array(dtype=wp.transform)
+    shape_body: wp.array(dtype=wp.int32)
+    shape_margin: wp.array(dtype=wp.float32)
+    shape_gap: wp.array(dtype=wp.float32)
 
 
 @wp.struct
@@ -135,53 +157,41 @@ def probe_terrain(
     probe_shape: wp.array(dtype=wp.int32),
     probe_u: wp.array(dtype=wp.vec3),
     robot_shape_start: wp.array(dtype=wp.int32),
-    box_shape: wp.array(dtype=wp.int32),
-    terrain_shape: wp.array(dtype=wp.int32),
-    env_variant: wp.array(dtype=wp.int32),
-    heights: wp.array3d(dtype=wp.float32),
-    variant_top: wp.array(dtype=wp.float32),
-    half: float,
-    shape_type: wp.array(dtype=wp.int32),
-    shape_scale: wp.array(dtype=wp.vec3),
-    shape_transform: wp.array(dtype=wp.transform),
-    shape_body: wp.array(dtype=wp.int32),
-    shape_margin: wp.array(dtype=wp.float32),
-    shape_gap: wp.array(dtype=wp.float32),
+    sc: TerrainScene,
     # State:
     body_q: wp.array(dtype=wp.transform),
     # Contacts (appended):
     out: ContactsOut,
 ):
     """Thread (w, k): probe k of world w against w's terrain; ``probe_shape[k]`` is the shape's
-    offset in the world's robot shapes, or -1 for the box; ``variant_top`` (V,) [m] is each
-    terrain variant's highest point."""
+    offset in the world's robot shapes, or -1 for the box."""
     w, k = wp.tid()
     local = probe_shape[k]
-    shape = box_shape[w]
+    shape = sc.box_shape[w]
     if local >= 0:
         shape = robot_shape_start[w] + local
-    ts = terrain_shape[w]
-    body = shape_body[shape]
-    pr = probe_point(shape_type[shape], shape_scale[shape], probe_u[k])
+    ts = sc.terrain_shape[w]
+    body = sc.shape_body[shape]
+    pr = probe_point(sc.shape_type[shape], sc.shape_scale[shape], probe_u[k])
     radius = pr[3]
-    X_ws = wp.transform_multiply(body_q[body], shape_transform[shape])
+    X_ws = wp.transform_multiply(body_q[body], sc.shape_transform[shape])
     p_world = wp.transform_point(X_ws, wp.vec3(pr[0], pr[1], pr[2]))
-    X_t = shape_transform[ts]
+    X_t = sc.shape_transform[ts]
     p = wp.transform_point(wp.transform_inverse(X_t), p_world)   # terrain frame
 
-    margin_a = radius + shape_margin[shape]
-    margin_b = shape_margin[ts]
-    gap = shape_gap[shape] + shape_gap[ts]
+    margin_a = radius + sc.shape_margin[shape]
+    margin_b = sc.shape_margin[ts]
+    gap = sc.shape_gap[shape] + sc.shape_gap[ts]
     reach = margin_a + margin_b + gap       # a contact is written below this distance
-    v = env_variant[w]
-    if p[2] - reach > variant_top[v]:
+    v = sc.env_variant[w]
+    if p[2] - reach > sc.variant_top[v]:
         return                              # above the highest point of the patch (most probes)
-    n = heights.shape[1]
+    n = sc.heights.shape[1]
     if n < 3:
         return
-    cell = 2.0 * half / float(n - 1)
-    fx = (p[0] + half) / cell
-    fy = (p[1] + half) / cell
+    cell = 2.0 * sc.half / float(n - 1)
+    fx = (p[0] + sc.half) / cell
+    fy = (p[1] + sc.half) / cell
     c_lo = int(wp.floor(fx - reach / cell))
     c_hi = int(wp.floor(fx + reach / cell))
     r_lo = int(wp.floor(fy - reach / cell))
@@ -200,10 +210,10 @@ def probe_terrain(
     best_n = wp.vec3(0.0, 0.0, 1.0)
     for r in range(r_lo, r_hi + 1):
         for c in range(c_lo, c_hi + 1):
-            p00 = grid_vertex(heights, v, half, cell, r, c)
-            p10 = grid_vertex(heights, v, half, cell, r, c + 1)
-            p01 = grid_vertex(heights, v, half, cell, r + 1, c)
-            p11 = grid_vertex(heights, v, half, cell, r + 1, c + 1)
+            p00 = grid_vertex(sc.heights, v, sc.half, cell, r, c)
+            p10 = grid_vertex(sc.heights, v, sc.half, cell, r, c + 1)
+            p01 = grid_vertex(sc.heights, v, sc.half, cell, r + 1, c)
+            p11 = grid_vertex(sc.heights, v, sc.half, cell, r + 1, c + 1)
             zmax = wp.max(wp.max(p00[2], p10[2]), wp.max(p01[2], p11[2]))
             if p[2] - reach > zmax:
                 continue
@@ -241,16 +251,7 @@ def probe_terrain(
 def box_terrain_vertices(
     # Scene (constant):
     window: int,
-    box_shape: wp.array(dtype=wp.int32),
-    terrain_shape: wp.array(dtype=wp.int32),
-    env_variant: wp.array(dtype=wp.int32),
-    heights: wp.array3d(dtype=wp.float32),
-    half: float,
-    shape_scale: wp.array(dtype=wp.vec3),
-    shape_transform: wp.array(dtype=wp.transform),
-    shape_body: wp.array(dtype=wp.int32),
-    shape_margin: wp.array(dtype=wp.float32),
-    shape_gap: wp.array(dtype=wp.float32),
+    sc: TerrainScene,
     # State:
     body_q: wp.array(dtype=wp.transform),
     # Contacts (appended):
@@ -261,31 +262,31 @@ def box_terrain_vertices(
     face it is nearest to leaving through, pointing down by more than 45 degrees) writes a
     contact on that face."""
     w, k = wp.tid()
-    n = heights.shape[1]
+    n = sc.heights.shape[1]
     if n < 3:
         return
-    shape = box_shape[w]
-    ts = terrain_shape[w]
-    body = shape_body[shape]
-    h = shape_scale[shape]
-    X_t = shape_transform[ts]
+    shape = sc.box_shape[w]
+    ts = sc.terrain_shape[w]
+    body = sc.shape_body[shape]
+    h = sc.shape_scale[shape]
+    X_t = sc.shape_transform[ts]
     # box in the terrain frame
     X_tb = wp.transform_multiply(wp.transform_inverse(X_t),
-                                 wp.transform_multiply(body_q[body], shape_transform[shape]))
+                                 wp.transform_multiply(body_q[body], sc.shape_transform[shape]))
     rot = wp.quat_to_matrix(wp.transform_get_rotation(X_tb))
     centre = wp.transform_get_translation(X_tb)
     ext_x = wp.abs(rot[0, 0]) * h[0] + wp.abs(rot[0, 1]) * h[1] + wp.abs(rot[0, 2]) * h[2]
     ext_y = wp.abs(rot[1, 0]) * h[0] + wp.abs(rot[1, 1]) * h[1] + wp.abs(rot[1, 2]) * h[2]
-    cell = 2.0 * half / float(n - 1)
-    c = int(wp.ceil((centre[0] - ext_x + half) / cell)) + k % window
-    r = int(wp.ceil((centre[1] - ext_y + half) / cell)) + k / window
+    cell = 2.0 * sc.half / float(n - 1)
+    c = int(wp.ceil((centre[0] - ext_x + sc.half) / cell)) + k % window
+    r = int(wp.ceil((centre[1] - ext_y + sc.half) / cell)) + k / window
     if c < 0 or r < 0 or c > n - 1 or r > n - 1:
         return
-    vert = grid_vertex(heights, env_variant[w], half, cell, r, c)
+    vert = grid_vertex(sc.heights, sc.env_variant[w], sc.half, cell, r, c)
     lp = wp.transform_point(wp.transform_inverse(X_tb), vert)     # box frame
-    margin_a = shape_margin[shape]
-    margin_b = shape_margin[ts]
-    gap = shape_gap[shape] + shape_gap[ts]
+    margin_a = sc.shape_margin[shape]
+    margin_b = sc.shape_margin[ts]
+    gap = sc.shape_gap[shape] + sc.shape_gap[ts]
     # separation along each face normal; the largest is the way out
     axis = int(0)
     sep = wp.abs(lp[0]) - h[0]
