@@ -156,6 +156,21 @@ def test_normalizer_against_numpy_and_skips_nonfinite_rows():
     assert torch.equal(fresh.mean, torch.zeros(3))
 
 
+def test_normalizer_constant_columns_stay_finite():
+    """Every env after a reset reports the same feet positions: a column of equal values has
+    variance 0, which the moment formula gives a few ulp below 0 in float32 (this exact batch
+    gave -7e-11 and -3e-10, and NaN observations, before the floor)."""
+    row = torch.tensor([0.1763, 0.1727, 0.1763, -0.1727, 0.72])
+    for n in (2, 3, 4096):
+        norm = EmpiricalNormalization(5)
+        norm.update(row.expand(n, 5).clone())
+        assert ((norm.var >= 0) & (norm.var < 1e-6)).all(), norm.var
+        out = norm(row.expand(n, 5))
+        assert torch.isfinite(out).all() and torch.allclose(out, torch.zeros(n, 5), atol=1e-4)
+        norm.update(row.expand(n, 5) + 0.1)            # a later varied batch: positive variance
+        assert (norm.var > 0).all() and torch.isfinite(norm(row.expand(2, 5))).all()
+
+
 def test_normalizer_update_is_a_few_ops_per_step():
     """The runner updates two normalisers every policy step: a bounded number of device ops
     (each one a kernel launch on a GPU), independent of the observation width."""

@@ -169,13 +169,18 @@ class EmpiricalNormalization(nn.Module):
             n = n_a + n_b,   mu = mu_a + S1 / n,   var = (var_a n_a + S2 - S1^2 / n) / n
 
         which leaves the statistics as they are when ``n_b = 0`` (``S1 = S2 = 0``); with
-        ``n_c = max(n, 1)`` and ``n_a = n_c - n_b`` that holds for a fresh normaliser too."""
+        ``n_c = max(n, 1)`` and ``n_a = n_c - n_b`` that holds for a fresh normaliser too. The
+        variance is floored at 0 (round-off on a constant column)."""
         n_b, s = moments[0], moments[1:].view(2, self.dim)
         n = self.count + n_b
         n_c = n.clamp(min=1.0)
         inv = 1.0 / n_c
         s1 = s[0] * inv                                                 # S1 / n
-        new_var = (self.var.double() * (n_c - n_b) + s[1]).sub_(s1 * s[0]).mul_(inv)
+        # S2 - S1^2 / n of a column whose values are all equal (every env's feet at the default
+        # pose after a reset) is zero but comes out a few ulp below it: without the floor its
+        # square root is NaN and so is every normalised observation of that column
+        new_var = torch.addcmul(self.var.double() * (n_c - n_b) + s[1], s1, s[0],
+                                value=-1.0).mul_(inv).clamp_(min=0.0)
         self.mean.add_(s1.to(self.mean.dtype))
         self.var.copy_(new_var)
         self.count.copy_(n)
