@@ -37,6 +37,10 @@ from pathlib import Path
 
 import torch
 
+LOSS_COLUMNS = ("surrogate", "value_function", "cost_value_function", "cost_violation", "entropy",
+                "approx_kl", "clip_fraction", "learning_rate", "kappa", "skipped_updates")
+"""The update's statistics written to ``progress.csv`` as ``Loss/<name>``."""
+
 
 class RolloutStats:
     """Per-iteration sums on the device, plus per-env running episode return and length."""
@@ -227,10 +231,9 @@ class TrainLogger:
              "Perf/total_fps": r["steps_per_s"], "Perf/collection_time": r["collection_time"],
              "Perf/learning_time": r["learn_time"], "Policy/mean_noise_std": r["noise_std"],
              "NP3O/kappa": r["kappa"], "CaT/termination_prob": r["cat_termination_prob"]}
-        for key in ("surrogate", "value_function", "cost_value_function", "cost_violation",
-                    "entropy", "approx_kl", "clip_fraction", "learning_rate",
-                    "skipped_updates"):
-            s[f"Loss/{key}"] = float(r[key])
+        for key in LOSS_COLUMNS:
+            if key != "kappa":                             # NP3O/kappa above
+                s[f"Loss/{key}"] = float(r[key])
         for i, n in enumerate(self.cost_names):
             s[f"Loss/cost_violation_{n}"] = r["cost_violation_k"][i]
             s[f"Costs/{n}_violation"] = r["violation"][n]
@@ -252,6 +255,10 @@ class TrainLogger:
                "mean_step_reward": r["mean_step_reward"],
                "collection_time": f"{r['collection_time']:.4f}",
                "learn_time": f"{r['learn_time']:.4f}"}
+        # the update's health beside the episodes (as in TensorBoard's Loss/ and Policy/ tags):
+        # a run brought back without its event files still shows its KL, step size and std
+        row.update({f"Loss/{k}": float(r[k]) for k in LOSS_COLUMNS})
+        row.update(noise_std=float(r["noise_std"]), steps_per_s=float(r["steps_per_s"]))
         row.update({f"Episode/{n}": v for n, v in r["episode"].items()})
         if r.get("curriculum_level") is not None:
             row["curriculum_level"] = r["curriculum_level"]
