@@ -68,6 +68,9 @@ class Sim:
                 raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
             cfg.num_envs = int(num_envs)
         cfg.validate()
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) \
+                or not 0 <= int(seed) < 2**31:
+            raise ValueError(f"seed = {seed!r} is outside the allowed range [0, 2**31)")
         self.cfg = cfg
         self.num_envs = n = cfg.num_envs
         self.wp_device = _resolve_device(device)

@@ -85,6 +85,8 @@ def test_seeded_and_bad_input():
         protocol.make_trials((-0.1,), (1,), 3)
     with pytest.raises(ValueError, match="goal_distance"):
         protocol.make_trials((0.3,), (1,), 3, goal_distance=(2.0, 1.0))
+    with pytest.raises(ValueError, match=r"seed = -5 is outside the allowed range \[0, 2\*\*31\)"):
+        protocol.make_trials((0.3,), (1,), 3, seed=-5)
     groups = protocol.task_groups(protocol.make_trials((0.3,), (2,), 30, seed=1))
     assert [g[1].shape[1] for g in groups] == sorted(g[1].shape[1] for g in groups)
     assert sum(len(g[0]) for g in groups) == 30 and all(g[1].shape[2:] == (4, 2) for g in groups)
@@ -137,6 +139,13 @@ def test_evaluate_one_batch_and_oracle_succeeds():
     with pytest.raises(ValueError, match="episode_s"):
         harness.evaluate(harness.zero_policy(4), cfg, (0.3,), (1,), 4, episode_s=0.0,
                          sim_factory=factory(None))
+    # a bad tolerance is refused before any Sim is built, not after the rollout
+    built = []
+    for tol in (-1.0, 0.0, 6.0):
+        with pytest.raises(ValueError, match=r"arrival_tolerance = .* allowed range \(0, 5\] m"):
+            harness.evaluate(harness.zero_policy(4), cfg, (0.3,), (1,), 4, episode_s=1.0,
+                             arrival_tolerance=tol, sim_factory=factory(None, built))
+    assert built == []
 
 
 def test_cli_evaluate_writes_table_json_plots(tmp_path, monkeypatch):

@@ -133,6 +133,14 @@ def test_run_mission_with_stub():
     assert res.trajectories.steps == int(round(m.episode_s / 0.02))
     row = res.to_dict()
     assert row["mission"] == "straight_gap" and len(row["runs"]) == 2
+    built = []        # bad tolerances and horizons are refused before any Sim is built
+    with pytest.raises(ValueError, match="arrival_tolerance = -0.5"):
+        missions.run_mission(m, harness.zero_policy(2), repeats=2, arrival_tolerance=-0.5,
+                             sim_factory=factory(_follower(0.0), built))
+    with pytest.raises(ValueError, match=r"episode_s = 0.0 is outside the allowed range"):
+        missions.run_mission(m, harness.zero_policy(2), repeats=2, episode_s=0.0,
+                             sim_factory=factory(_follower(0.0), built))
+    assert built == []
 
 
 def test_perpendicular_turn_costs_corridor_time():

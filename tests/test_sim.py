@@ -257,6 +257,9 @@ def test_bad_construction_arguments():
     cfg.terrain.kind = "lava"
     with pytest.raises(ValueError, match="terrain.kind"):
         cp.Sim(cfg, num_envs=N, device="cpu")
+    for seed in (-1, 2**31, 1.5, True):
+        with pytest.raises(ValueError, match=r"seed = .* allowed range \[0, 2\*\*31\)"):
+            cp.Sim(quiet_cfg(), num_envs=N, device="cpu", seed=seed)
 
 
 def test_config_round_trip_and_presets():

@@ -211,6 +211,7 @@ def evaluate(policy: Policy, cfg: SimConfig | None = None, sizes=protocol.PAPER_
     ``cfg.rand.box_size``). ``detail_ids``: envs whose full state is recorded (USD).
     ``sim_factory(cfg, num_envs, device, seed)`` replaces the Sim (tests). Seeded: the trials
     and the Sim come from ``seed``."""
+    metrics.check_arrival_tolerance(arrival_tolerance)    # before the rollout, not after it
     cfg = copy.deepcopy(cfg) if cfg is not None else eval_config()
     episode_s = float(cfg.episode_length_s if episode_s is None else episode_s)
     if not (cfg.policy_dt <= episode_s <= 3600.0):

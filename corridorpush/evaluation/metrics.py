@@ -208,12 +208,19 @@ class Outcomes:
         return out
 
 
-def score(traj: Trajectories, final_goal, arrival_tolerance: float = 0.25) -> Outcomes:
-    """Per-trial outcomes from recorded arrays (rules in the module docstring).
-    ``final_goal`` (N, 2) [m]; ``arrival_tolerance`` [m]."""
+def check_arrival_tolerance(arrival_tolerance: float) -> float:
+    """``arrival_tolerance`` [m] as a float, or a ValueError naming it and its range (the
+    harness checks it before a rollout, not after)."""
     if not (0.0 < float(arrival_tolerance) <= 5.0):
         raise ValueError(f"arrival_tolerance = {arrival_tolerance} is outside the allowed range "
                          "(0, 5] m")
+    return float(arrival_tolerance)
+
+
+def score(traj: Trajectories, final_goal, arrival_tolerance: float = 0.25) -> Outcomes:
+    """Per-trial outcomes from recorded arrays (rules in the module docstring).
+    ``final_goal`` (N, 2) [m]; ``arrival_tolerance`` [m]."""
+    arrival_tolerance = check_arrival_tolerance(arrival_tolerance)
     goal = np.asarray(final_goal, dtype=np.float64)
     T, N = traj.steps, traj.num_envs
     if goal.shape != (N, 2):

@@ -161,6 +161,9 @@ def make_trials(sizes=PAPER_SIZES, levels=(1, 2), trials: int = 216, seed: int =
     _check("goal_bearing", goal_bearing, 0.0, math.pi)
     if corridor_axis not in ("random", "push"):
         raise ValueError(f"corridor_axis = {corridor_axis!r}; allowed: random, push")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) \
+            or not 0 <= int(seed) < 2**31:
+        raise ValueError(f"seed = {seed!r} is outside the allowed range [0, 2**31)")
 
     rng = np.random.default_rng(int(seed))
     rows = []
