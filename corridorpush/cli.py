@@ -11,23 +11,39 @@ import sys
 
 
 def _add_bench_parser(sub) -> argparse.ArgumentParser:
+    # listed for --help only: ``bench`` hands everything after it to bench/env_steps.py (see
+    # _bench_argv); argparse's REMAINDER drops options that come first ("--device ...")
     p = sub.add_parser("bench", help="env-steps/s of the full step vs bare physics "
-                                     "(bench/env_steps.py)", add_help=False)
+                                     "(bench/env_steps.py; its options follow)", add_help=False)
     p.add_argument("rest", nargs=argparse.REMAINDER)
     return p
 
 
+def _bench_argv(argv: list[str] | None) -> list[str] | None:
+    """The arguments after ``bench`` when ``argv`` (default ``sys.argv[1:]``) is a bench
+    command, else None."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    return argv[1:] if argv[:1] == ["bench"] else None
+
+
 def _run_bench(args) -> int:
+    """bench/env_steps.py's ``main`` with ``args.rest``; its exit status."""
+    import importlib.util
     from pathlib import Path
-    import runpy
 
     script = Path(__file__).resolve().parents[1] / "bench" / "env_steps.py"
     if not script.exists():
         raise SystemExit("bench: bench/env_steps.py is part of the source checkout, not of the "
                          "installed package; run it from a clone")
-    sys.argv = [str(script)] + list(args.rest)
-    runpy.run_path(str(script), run_name="__main__")
-    return 0
+    spec = importlib.util.spec_from_file_location("corridorpush_bench_env_steps", script)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    argv0, sys.argv[0] = sys.argv[0], "corridorpush bench"       # its usage line's name
+    try:
+        rc = module.main(list(args.rest))
+    finally:
+        sys.argv[0] = argv0
+    return int(rc or 0)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -57,11 +73,16 @@ def _execute(args: argparse.Namespace) -> int:
 def run(argv: list[str] | None = None) -> int:
     """Parse ``argv`` and run the command; bad input raises ``ValueError`` (for callers and
     tests that want the exception; ``main`` turns it into exit code 2)."""
+    rest = _bench_argv(argv)
+    if rest is not None:
+        return _run_bench(argparse.Namespace(command="bench", rest=rest))
     return _execute(build_parser().parse_args(argv))
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    rest = _bench_argv(argv)
+    args = (argparse.Namespace(command="bench", rest=rest, _run=_run_bench) if rest is not None
+            else build_parser().parse_args(argv))
     try:
         return _execute(args)
     except ValueError as exc:  # bad input: one clear line, exit code 2

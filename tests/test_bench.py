@@ -18,9 +18,11 @@ def _bench():
 
 
 def test_env_steps_cpu(tmp_path):
-    rc = _bench().main(["--device", "cpu", "--envs", "2", "--steps", "2", "--repeats", "1",
-                        "--terrain", "flat", "--split", "--out", str(tmp_path),
-                        "--variant", "fewiter:solver_iterations=2,solver_ls_iterations=4"])
+    """Through the command line as the README gives it (``corridorpush bench --device ...``)."""
+    from corridorpush.cli import main
+    rc = main(["bench", "--device", "cpu", "--envs", "2", "--steps", "2", "--repeats", "1",
+               "--terrain", "flat", "--split", "--out", str(tmp_path),
+               "--variant", "fewiter:solver_iterations=2,solver_ls_iterations=4"])
     assert rc == 0
     data = json.loads((tmp_path / "env_steps.json").read_text())
     assert data["device"] == "cpu" and data["terrain"] == "flat"
@@ -39,6 +41,19 @@ def test_env_steps_cpu(tmp_path):
 def test_env_steps_bad_variant():
     with pytest.raises(SystemExit, match="NAME:KEY=VALUE"):
         _bench().main(["--device", "cpu", "--envs", "2", "--variant", "nokv"])
+
+
+def test_bench_command_passes_options_through(capsys):
+    """``corridorpush bench`` hands every option to bench/env_steps.py, options first included
+    (argparse's REMAINDER used to reject them: "unrecognized arguments: --device")."""
+    from corridorpush.cli import main
+    with pytest.raises(SystemExit) as exc:
+        main(["bench", "--help"])
+    assert exc.value.code == 0
+    usage = capsys.readouterr().out
+    assert usage.startswith("usage: corridorpush bench") and "--envs" in usage
+    assert main(["bench", "--device", "cpu", "--envs", "0"]) == 2
+    assert "num_envs = 0.0 is outside the allowed range" in capsys.readouterr().err
 
 
 def test_profile_step_cpu(tmp_path):
