@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import statistics
 import sys
@@ -159,6 +160,10 @@ def main(argv=None) -> int:
     p.add_argument("--envs", type=int, nargs="+", default=[1024, 4096, 8192])
     p.add_argument("--steps", type=int, default=200)
     p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--min-time-s", type=float, default=0.0,
+                   help="lengthen each timing to at least this many seconds: the policy steps of "
+                        "a row are max(--steps, what a first timing says this takes); short "
+                        "windows on a fast GPU (40 steps at 1024 envs: 0.2 s) spread by 10 %%")
     p.add_argument("--terrain", default="mixed", choices=["flat", "rough", "slope", "mixed"])
     p.add_argument("--out", default=None, help="folder for results.json and results.md")
     p.add_argument("--split", action="store_true",
@@ -168,6 +173,10 @@ def main(argv=None) -> int:
                         "'coarse:terrain.resolution=0.4' or 'fewiter:solver_iterations=2,"
                         "solver_ls_iterations=4' (repeatable; the defaults always run first)")
     args = p.parse_args(argv)
+    if not (args.steps >= 1 and args.repeats >= 1):
+        p.error(f"--steps {args.steps} and --repeats {args.repeats}: allowed range [1, inf)")
+    if not (0.0 <= args.min_time_s <= 600.0):
+        p.error(f"--min-time-s {args.min_time_s}: allowed range [0, 600]")
     wp.config.quiet = True
     import corridorpush as cp
     from corridorpush.config import apply_overrides
@@ -192,13 +201,18 @@ def main(argv=None) -> int:
             failed = True
             del sim
             continue
+        steps = args.steps
+        if args.min_time_s > 0.0:   # a first timing (also a warm-up) sizes the row's windows
+            rate = time_full(sim, args.steps, True)
+            steps = max(args.steps, math.ceil(args.min_time_s * rate / n))
         # random actions: the realistic rate (robots stumble, fall and are reset)
-        full = [time_full(sim, args.steps, True) for _ in range(args.repeats)]
+        full = [time_full(sim, steps, True) for _ in range(args.repeats)]
         # zero actions from the same standing start for both: the overhead of the task layer
-        full0 = [time_full(sim, args.steps, False) for _ in range(args.repeats)]
-        phys0 = [time_physics(sim, args.steps, False) for _ in range(args.repeats)]
+        full0 = [time_full(sim, steps, False) for _ in range(args.repeats)]
+        phys0 = [time_physics(sim, steps, False) for _ in range(args.repeats)]
         med = statistics.median
-        row = {"variant": vname, "overrides": overrides, "envs": n, "full": med(full), "full_all": full, "full_zero": med(full0),
+        row = {"variant": vname, "overrides": overrides, "envs": n, "steps": steps,
+               "full": med(full), "full_all": full, "full_zero": med(full0),
                "full_zero_all": full0, "physics": med(phys0), "physics_all": phys0,
                "overhead": med(phys0) / med(full0) - 1.0,
                "build_s": build_s, "sanity_s": warm_s, **check}
@@ -216,19 +230,22 @@ def main(argv=None) -> int:
         del sim
     dev = wp.get_device(args.device)
     name = dev.name if dev.is_cuda else "cpu"
-    lines = [f"Device: {name} ({args.device}), terrain {args.terrain}, {args.steps} policy steps "
-             f"x {args.repeats} repeats (median, range).", "",
+    window = (f"at least {args.steps} policy steps and {args.min_time_s:g} s a timing"
+              if args.min_time_s > 0 else f"{args.steps} policy steps a timing")
+    lines = [f"Device: {name} ({args.device}), terrain {args.terrain}, {window}, "
+             f"{args.repeats} repeats (median, range).", "",
              "| variant | envs | full step, random actions | full step, zero actions | "
-             "bare physics, zero actions | task-layer overhead |", "|---|---:|---:|---:|---:|---:|"]
+             "bare physics, zero actions | task-layer overhead | steps a timing |",
+             "|---|---:|---:|---:|---:|---:|---:|"]
     rng = lambda v: f"{statistics.median(v):,.0f} ({min(v):,.0f}-{max(v):,.0f})"  # noqa: E731
     for r in rows:
         if not r["sane"]:
             lines.append(f"| {r['variant']} | {r['envs']} | not sane: "
                          f"standing {r['standing_share']:.2f}, feet {r['foot_contact_share']:.2f}, "
-                         f"finite {r['finite']} | | | |")
+                         f"finite {r['finite']} | | | | |")
             continue
         lines.append(f"| {r['variant']} | {r['envs']} | {rng(r['full_all'])} | {rng(r['full_zero_all'])} | "
-                     f"{rng(r['physics_all'])} | {100 * r['overhead']:.1f} % |")
+                     f"{rng(r['physics_all'])} | {100 * r['overhead']:.1f} % | {r['steps']} |")
     print("\n".join(lines))
     if args.out:
         os.makedirs(args.out, exist_ok=True)

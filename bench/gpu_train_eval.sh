@@ -27,7 +27,7 @@
 #   PACK_CACHE=1      bring Warp's kernel cache back in parts (carry them as .warpcache_a, ... next time,
 #                     in staging calls that run bench/stage_carry.sh)
 #   ENVS=4096 TERRAIN=mixed DEV=cuda:0 (BENVS, VENVS: the benchmarks' env counts; BSTEPS=40,
-#   BREPEATS=2: their policy steps a timing and timings a row; DEV=cpu and
+#   BREPEATS=2, BMIN_S=1: their policy steps a timing (at least BMIN_S seconds) and timings a row; DEV=cpu and
 #   a few envs make a dry run on a CPU)
 #
 #   PRESET=full CMD_S=560 BENCH=1 bash bench/gpu_train_eval.sh
@@ -63,7 +63,7 @@ if [ -n "${GPUTEST:-}" ]; then
   gputest_pid=$!
 fi
 if [ -n "${BENCH:-}" ]; then
-  timeout $(left) python3 bench/env_steps.py --device $DEV --envs $BENVS --steps ${BSTEPS:-40} --repeats ${BREPEATS:-2} --split \
+  timeout $(left) python3 bench/env_steps.py --device $DEV --envs $BENVS --steps ${BSTEPS:-40} --min-time-s ${BMIN_S:-1} --repeats ${BREPEATS:-2} --split \
       --terrain "$TERRAIN" --out /tmp/bench/default > /tmp/logs/bench_default.log 2>&1
   echo "bench exit $? ($(elapsed) s)" | tee -a "$SUM"; grep -a "envs \|^|\|ms per\|Device" /tmp/logs/bench_default.log | tee -a "$SUM"
 fi
@@ -78,7 +78,7 @@ fi
 if [ -n "${VARIANTS:-}" ]; then
   vargs=(); for v in $VARIANTS; do vargs+=(--variant "$v"); done
   # bounded by the command's budget: rows finished before the limit still reach the summary
-  timeout $(left) python3 bench/env_steps.py --device $DEV --envs $VENVS --steps ${BSTEPS:-40} --repeats ${BREPEATS:-2} --split \
+  timeout $(left) python3 bench/env_steps.py --device $DEV --envs $VENVS --steps ${BSTEPS:-40} --min-time-s ${BMIN_S:-1} --repeats ${BREPEATS:-2} --split \
       --terrain "$TERRAIN" --out /tmp/bench/variants "${vargs[@]}" > /tmp/logs/bench_variants.log 2>&1
   echo "variant bench exit $? ($(elapsed) s)" | tee -a "$SUM"; grep -a "envs \|^|" /tmp/logs/bench_variants.log | tee -a "$SUM"
   echo "warp kernel cache: $n_cached modules before the benchmarks, $(find "$WARP_CACHE_PATH" -name "*.cubin" 2>/dev/null | wc -l)" \

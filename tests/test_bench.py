@@ -21,7 +21,7 @@ def test_env_steps_cpu(tmp_path):
     """Through the command line as the README gives it (``corridorpush bench --device ...``)."""
     from corridorpush.cli import main
     rc = main(["bench", "--device", "cpu", "--envs", "2", "--steps", "2", "--repeats", "1",
-               "--terrain", "flat", "--split", "--out", str(tmp_path),
+               "--min-time-s", "0.2", "--terrain", "flat", "--split", "--out", str(tmp_path),
                "--variant", "fewiter:solver_iterations=2,solver_ls_iterations=4"])
     assert rc == 0
     data = json.loads((tmp_path / "env_steps.json").read_text())
@@ -33,9 +33,12 @@ def test_env_steps_cpu(tmp_path):
             assert r[key] > 0.0
         assert set(r["split_ms"]) == {"collide", "solver", "sensors", "gather", "task"}
         assert all(v > 0.0 for v in r["split_ms"].values())
+        # --min-time-s lengthened the windows past --steps: about 0.2 s a timing (the first
+        # timing's rate sizes them, so allow for the spread of a 2-core machine)
+        assert r["steps"] > 2 and r["envs"] * r["steps"] / r["full"] > 0.1
     assert data["rows"][1]["overrides"] == ["solver_iterations=2", "solver_ls_iterations=4"]
     md = (tmp_path / "env_steps.md").read_text()
-    assert "| fewiter | 2 |" in md
+    assert "| fewiter | 2 |" in md and "at least 2 policy steps and 0.2 s a timing" in md
 
 
 def test_env_steps_bad_variant():
@@ -54,6 +57,9 @@ def test_bench_command_passes_options_through(capsys):
     assert usage.startswith("usage: corridorpush bench") and "--envs" in usage
     assert main(["bench", "--device", "cpu", "--envs", "0"]) == 2
     assert "num_envs = 0.0 is outside the allowed range" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["bench", "--device", "cpu", "--envs", "2", "--min-time-s", "-1"])
+    assert "--min-time-s -1.0: allowed range [0, 600]" in capsys.readouterr().err
 
 
 def test_profile_step_cpu(tmp_path):
