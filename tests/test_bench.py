@@ -5,6 +5,7 @@ import importlib.util
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -242,3 +243,34 @@ def test_aot_cache_builds_cuda_binaries_without_a_gpu(tmp_path, monkeypatch):
     assert not any(n.endswith((".o", ".cpp", ".cu")) for n in names)
     with pytest.raises(RuntimeError, match="nothing to pack"):
         aot.pack(tmp_path / "empty", tmp_path / "pack2")
+
+
+def test_reward_landscape_follows_table_iv(tmp_path):
+    """bench/reward_landscape.py reads the Sim's own reward kernels: at rest, with the goal
+    straight behind the box, r10 (Pos 3) is 2 exp(-4) at the start (robot->box against box->goal)
+    and 2 exp(0) at the pushing stance, r9 is 2 at both (robot, box and goal on one line), and
+    the position terms pay more at the stance than at the start."""
+    import math
+    spec = importlib.util.spec_from_file_location("reward_landscape",
+                                                  ROOT / "bench" / "reward_landscape.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main(["--angles", "180", "90", "0", "--out", str(tmp_path)]) == 0
+    res = json.loads((tmp_path / "landscape.json").read_text())
+    rows = {(r["heading"], r["label"]): r for r in res["rows"]}
+    assert len(res["rows"]) == 8
+    for heading in ("box", "push"):
+        start, stance = rows[(heading, "start")], rows[(heading, "arc 0 deg")]
+        assert math.isclose(start["terms"]["r10"], 2 * math.exp(-4), rel_tol=1e-3)
+        assert math.isclose(stance["terms"]["r10"], 2.0, rel_tol=1e-3)
+        assert math.isclose(start["terms"]["r9"], 2.0, rel_tol=1e-3)
+        assert math.isclose(stance["terms"]["r9"], 2.0, rel_tol=1e-3)
+        assert all(start["terms"][k] == 0.0 for k in ("r2", "r4", "r5", "r6", "r7"))  # at rest
+        assert stance["sum"] > 1.5 * start["sum"]
+    # the stance lies on the far side of the box from the goal, at the arc radius
+    box, goal = np.array(res["box"]), np.array(res["goal"])
+    p = np.array([rows[("box", "arc 0 deg")]["x"], rows[("box", "arc 0 deg")]["y"]])
+    assert np.isclose(np.linalg.norm(p - box), 0.75) and np.linalg.norm(p - goal) > 2.7
+    assert "| arc 90 deg |" in (tmp_path / "landscape.md").read_text()
+    with pytest.raises(ValueError, match="radius = 0.1 is outside the allowed range"):
+        mod.landscape(180.0, 2.0, 0.1, 1.5, [0.0])
