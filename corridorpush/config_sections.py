@@ -13,6 +13,7 @@ range checks every ``validate()`` uses.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, field  # noqa: F401
 
 from .layout import COST_NAMES, REWARD_NAMES
@@ -32,10 +33,12 @@ def _check_range(name: str, r: tuple[float, float], lo: float = -math.inf, hi: f
 
 def _check_value(name: str, v: float, lo: float = -math.inf, hi: float = math.inf,
                  lo_open: bool = False):
+    given = v
     v = float(v)
     if not math.isfinite(v) or v < lo or v > hi or (lo_open and v == lo):
         br = "(" if lo_open else "["
-        raise ValueError(f"{name} = {v} is outside the allowed range {br}{lo}, {hi}]")
+        shown = given if isinstance(given, numbers.Real) and not isinstance(given, bool) else v
+        raise ValueError(f"{name} = {shown} is outside the allowed range {br}{lo}, {hi}]")
 
 
 @dataclass

@@ -57,7 +57,7 @@ def test_bench_command_passes_options_through(capsys):
     usage = capsys.readouterr().out
     assert usage.startswith("usage: corridorpush bench") and "--envs" in usage
     assert main(["bench", "--device", "cpu", "--envs", "0"]) == 2
-    assert "num_envs = 0.0 is outside the allowed range" in capsys.readouterr().err
+    assert "num_envs = 0 is outside the allowed range" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["bench", "--device", "cpu", "--envs", "2", "--min-time-s", "-1"])
     assert "--min-time-s -1.0: allowed range [0, 600]" in capsys.readouterr().err
