@@ -111,6 +111,8 @@ def _progress(t, total):
 def run_evaluate(args) -> dict:
     """Evaluate every model on all cells; write table.md, results.json (and plots)."""
     out = Path(args.out)
+    if not (1 <= int(args.trials) <= 100000):       # before anything is loaded or printed
+        raise ValueError(f"trials = {args.trials} is outside the allowed range [1, 100000]")
     n = len(args.sizes) * len(args.levels) * int(args.trials)
 
     def cfg_of(base):
