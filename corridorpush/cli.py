@@ -12,18 +12,20 @@ import sys
 
 def _add_bench_parser(sub) -> argparse.ArgumentParser:
     # listed for --help only: ``bench`` hands everything after it to bench/env_steps.py (see
-    # _bench_argv); argparse's REMAINDER drops options that come first ("--device ...")
+    # _parse); argparse's REMAINDER drops options that come first ("--device ...")
     p = sub.add_parser("bench", help="env-steps/s of the full step vs bare physics "
                                      "(bench/env_steps.py; its options follow)", add_help=False)
     p.add_argument("rest", nargs=argparse.REMAINDER)
     return p
 
 
-def _bench_argv(argv: list[str] | None) -> list[str] | None:
-    """The arguments after ``bench`` when ``argv`` (default ``sys.argv[1:]``) is a bench
-    command, else None."""
+def _parse(argv: list[str] | None) -> argparse.Namespace:
+    """``argv`` (default ``sys.argv[1:]``) parsed; a ``bench`` command keeps every argument
+    after ``bench`` for bench/env_steps.py, options first included."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    return argv[1:] if argv[:1] == ["bench"] else None
+    if argv[:1] == ["bench"]:
+        return argparse.Namespace(command="bench", rest=argv[1:], _run=_run_bench)
+    return build_parser().parse_args(argv)
 
 
 def _run_bench(args) -> int:
@@ -73,16 +75,11 @@ def _execute(args: argparse.Namespace) -> int:
 def run(argv: list[str] | None = None) -> int:
     """Parse ``argv`` and run the command; bad input raises ``ValueError`` (for callers and
     tests that want the exception; ``main`` turns it into exit code 2)."""
-    rest = _bench_argv(argv)
-    if rest is not None:
-        return _run_bench(argparse.Namespace(command="bench", rest=rest))
-    return _execute(build_parser().parse_args(argv))
+    return _execute(_parse(argv))
 
 
 def main(argv: list[str] | None = None) -> int:
-    rest = _bench_argv(argv)
-    args = (argparse.Namespace(command="bench", rest=rest, _run=_run_bench) if rest is not None
-            else build_parser().parse_args(argv))
+    args = _parse(argv)
     try:
         return _execute(args)
     except ValueError as exc:  # bad input: one clear line, exit code 2

@@ -28,7 +28,7 @@ from typing import Any
 
 from .config_sections import (CorridorConfig, CostConfig,  # noqa: F401
                               ObservationConfig, RandomizationConfig, RewardConfig,
-                              TerrainConfig, _check_range, _check_value)
+                              TerrainConfig, _check_range, _check_value, check_seed)
 from .layout import (ACTOR_FRAME_DIM, ACTOR_TERMS, COST_NAMES, CRITIC_PRIV_DIM,  # noqa: F401
                      CRITIC_TERMS, REWARD_NAMES)
 

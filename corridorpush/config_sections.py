@@ -41,6 +41,15 @@ def _check_value(name: str, v: float, lo: float = -math.inf, hi: float = math.in
         raise ValueError(f"{name} = {shown} is outside the allowed range {br}{lo}, {hi}]")
 
 
+def check_seed(seed, owner: str = "") -> int:
+    """``seed`` as an int in [0, 2**31) (every Warp and NumPy stream is salted from it), else a
+    ValueError naming it (``owner``: a prefix such as ``"TaskLayer: "``)."""
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) \
+            or not 0 <= int(seed) < 2**31:
+        raise ValueError(f"{owner}seed = {seed!r} is outside the allowed range [0, 2**31)")
+    return int(seed)
+
+
 @dataclass
 class ObservationConfig:
     """Tables I, II and IX."""

@@ -25,7 +25,8 @@ import warp as wp
 import newton
 
 from . import scene as _scene
-from .config import ACTOR_FRAME_DIM, COST_NAMES, CRITIC_PRIV_DIM, REWARD_NAMES, SimConfig
+from .config import (ACTOR_FRAME_DIM, COST_NAMES, CRITIC_PRIV_DIM, REWARD_NAMES, SimConfig,
+                     check_seed)
 from .env import Observation, StepResult
 from .kernels import actuation, gather, resets
 from .kernels import stats as _stats
@@ -68,9 +69,7 @@ class Sim:
                 raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
             cfg.num_envs = int(num_envs)
         cfg.validate()
-        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) \
-                or not 0 <= int(seed) < 2**31:
-            raise ValueError(f"seed = {seed!r} is outside the allowed range [0, 2**31)")
+        check_seed(seed)                     # before anything is built from it
         self.cfg = cfg
         self.num_envs = n = cfg.num_envs
         self.wp_device = _resolve_device(device)

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 import warp as wp
 
-from .config import COST_NAMES, REWARD_NAMES, SimConfig
+from .config import COST_NAMES, REWARD_NAMES, SimConfig, check_seed
 from .curriculum import Curriculum
 from .kernels import (corridor, corridor_tasks, costs, observations, rewards, task_sampling,
                       terminations)
@@ -98,8 +98,7 @@ class TaskLayer:
     def __init__(self, cfg: SimConfig, num_envs: int, device, seed: int = 0):
         if int(num_envs) < 1:
             raise ValueError(f"TaskLayer: num_envs = {num_envs} is outside the allowed range >= 1")
-        if not isinstance(seed, (int, np.integer)) or not 0 <= int(seed) < 2**31:
-            raise ValueError(f"TaskLayer: seed = {seed!r} is outside the allowed range [0, 2**31)")
+        check_seed(seed, "TaskLayer: ")
         cfg.corridor.validate()
         cfg.obs.validate()
         self.cfg = cfg

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..config import apply_overrides, preset
-from . import harness, missions, plots, report, usd
+from . import harness, missions, plots, protocol, report, usd
 
 
 def _policy_args(p: argparse.ArgumentParser) -> None:
@@ -111,8 +111,7 @@ def _progress(t, total):
 def run_evaluate(args) -> dict:
     """Evaluate every model on all cells; write table.md, results.json (and plots)."""
     out = Path(args.out)
-    if not (1 <= int(args.trials) <= 100000):       # before anything is loaded or printed
-        raise ValueError(f"trials = {args.trials} is outside the allowed range [1, 100000]")
+    protocol.check_trials(args.trials)              # before anything is loaded or printed
     n = len(args.sizes) * len(args.levels) * int(args.trials)
 
     def cfg_of(base):

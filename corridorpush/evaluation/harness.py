@@ -199,6 +199,15 @@ class EvalResults:
     meta: dict = field(default_factory=dict)
 
 
+def check_episode_s(episode_s: float, policy_dt: float) -> float:
+    """An evaluation horizon [s] as a float, or a ValueError naming ``episode_s`` and its range
+    (one policy step to an hour)."""
+    if not (policy_dt <= float(episode_s) <= 3600.0):
+        raise ValueError(f"episode_s = {episode_s} is outside the allowed range "
+                         f"[{policy_dt}, 3600] s")
+    return float(episode_s)
+
+
 def evaluate(policy: Policy, cfg: SimConfig | None = None, sizes=protocol.PAPER_SIZES,
              levels=(1, 2), trials: int = 216, device="cpu", seed: int = 0, *,
              arrival_tolerance: float = 0.25, episode_s: float | None = None,
@@ -213,10 +222,8 @@ def evaluate(policy: Policy, cfg: SimConfig | None = None, sizes=protocol.PAPER_
     and the Sim come from ``seed``."""
     metrics.check_arrival_tolerance(arrival_tolerance)    # before the rollout, not after it
     cfg = copy.deepcopy(cfg) if cfg is not None else eval_config()
-    episode_s = float(cfg.episode_length_s if episode_s is None else episode_s)
-    if not (cfg.policy_dt <= episode_s <= 3600.0):
-        raise ValueError(f"episode_s = {episode_s} is outside the allowed range "
-                         f"[{cfg.policy_dt}, 3600] s")
+    episode_s = check_episode_s(cfg.episode_length_s if episode_s is None else episode_s,
+                                cfg.policy_dt)
     # Level-2 local goals are pulled inside C0 by the largest box half-edge of the config
     pkw = {"box_half": 0.5 * float(cfg.rand.box_size[1]), **(protocol_kw or {})}
     ts = protocol.make_trials(sizes, levels, trials, seed, **pkw)

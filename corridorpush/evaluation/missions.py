@@ -242,10 +242,8 @@ def run_mission(m: Mission, policy, cfg: SimConfig | None = None, device="cpu", 
     plan = m.plan()
     k, n = len(plan.corridors), int(repeats)
     cfg = mission_config(m, cfg, n, k)
-    horizon = m.episode_s if episode_s is None else float(episode_s)
-    if not (cfg.policy_dt <= horizon <= 3600.0):
-        raise ValueError(f"episode_s = {horizon} is outside the allowed range "
-                         f"[{cfg.policy_dt}, 3600] s")
+    horizon = harness.check_episode_s(m.episode_s if episode_s is None else episode_s,
+                                      cfg.policy_dt)
     cfg.episode_length_s = horizon + 10 * cfg.policy_dt
     steps = int(round(horizon / cfg.policy_dt))
     sim = (sim_factory or harness.make_sim)(cfg, n, device, seed)

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..config import check_seed
 from .planner import frame_extents, frame_rectangle, points_inside, rect_from_extents, unit
 
 LEVEL_INSIDE_FRACTION = {1: 0.95, 2: 0.10}
@@ -127,6 +128,13 @@ def _one_trial(rng: np.random.Generator, size: float, inside: bool, box_distance
     return yaw, robot, box, goal, [c0, c1], [g0, goal], 2
 
 
+def check_trials(trials: int) -> int:
+    """Trials per (size, level) cell as an int, or a ValueError naming ``trials`` and its range."""
+    if not (1 <= int(trials) <= 100000):
+        raise ValueError(f"trials = {trials} is outside the allowed range [1, 100000]")
+    return int(trials)
+
+
 def make_trials(sizes=PAPER_SIZES, levels=(1, 2), trials: int = 216, seed: int = 0, *,
                 box_distance: float = 1.5, box_bearing: float = math.pi,
                 goal_distance=(1.0, 4.0), extent=(0.0, 0.5), box_half: float = 0.3,
@@ -146,8 +154,7 @@ def make_trials(sizes=PAPER_SIZES, levels=(1, 2), trials: int = 216, seed: int =
         if int(lv) not in frac:
             raise ValueError(f"levels: {lv!r} is not a level; allowed: {sorted(frac)}")
         _check(f"inside_fraction[{lv}]", frac[int(lv)], 0.0, 1.0)
-    if not (1 <= int(trials) <= 100000):
-        raise ValueError(f"trials = {trials} is outside the allowed range [1, 100000]")
+    check_trials(trials)
     if not sizes or not levels:
         raise ValueError("sizes and levels need at least one value each")
     _check("box_distance", box_distance, 0.0, 20.0)
@@ -161,9 +168,7 @@ def make_trials(sizes=PAPER_SIZES, levels=(1, 2), trials: int = 216, seed: int =
     _check("goal_bearing", goal_bearing, 0.0, math.pi)
     if corridor_axis not in ("random", "push"):
         raise ValueError(f"corridor_axis = {corridor_axis!r}; allowed: random, push")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) \
-            or not 0 <= int(seed) < 2**31:
-        raise ValueError(f"seed = {seed!r} is outside the allowed range [0, 2**31)")
+    check_seed(seed)
 
     rng = np.random.default_rng(int(seed))
     rows = []
