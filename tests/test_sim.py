@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -260,6 +262,20 @@ def test_bad_construction_arguments():
     for seed in (-1, 2**31, 1.5, True):
         with pytest.raises(ValueError, match=r"seed = .* allowed range \[0, 2\*\*31\)"):
             cp.Sim(quiet_cfg(), num_envs=N, device="cpu", seed=seed)
+
+
+def test_import_corridorpush_dot_sim_binds_the_class():
+    # notebooks write `import corridorpush.Sim`; it must give the class, keep `cp.Sim` the class and
+    # leave `import corridorpush` light (no Warp) until the Sim is used
+    code = ("import sys, corridorpush; assert 'warp' not in sys.modules\n"
+            "import corridorpush.Sim\n"
+            "import corridorpush.sim as m, importlib\n"
+            "assert corridorpush.Sim is m.Sim is importlib.import_module('corridorpush.Sim')\n"
+            "assert '__spec__' not in vars(m.Sim)\n"
+            "import corridorpush.Sim as S; from corridorpush import Sim\n"
+            "assert S is Sim is m.Sim; print('ok')\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0 and out.stdout.strip().endswith("ok"), out.stderr[-2000:]
 
 
 def test_config_round_trip_and_presets():
