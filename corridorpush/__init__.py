@@ -33,6 +33,13 @@ __all__ = ["Sim", "SimConfig", "TrainConfig", "ObservationConfig", "RewardConfig
            "REWARD_NAMES", "COST_NAMES", "Observation", "StepResult", "VecEnv", "pretrained"]
 
 
+def _sim_class():
+    # Sim imports warp and newton: loaded on first use so `import corridorpush` stays light
+    from .sim import Sim
+
+    return Sim
+
+
 class _SimImport(_abc.MetaPathFinder, _abc.Loader):
     """Lets ``import corridorpush.Sim`` (the way notebooks write it) bind ``corridorpush.Sim`` to the
     Sim class. There is no submodule of that name (``sim.py`` holds the class; a ``Sim.py`` beside it
@@ -43,9 +50,7 @@ class _SimImport(_abc.MetaPathFinder, _abc.Loader):
         return _util.spec_from_loader(fullname, self) if fullname == __name__ + ".Sim" else None
 
     def create_module(self, spec):
-        from .sim import Sim
-
-        return Sim
+        return _sim_class()
 
     def exec_module(self, module):
         # the class is complete; take back the module attributes the import system gave it
@@ -54,16 +59,15 @@ class _SimImport(_abc.MetaPathFinder, _abc.Loader):
                 delattr(module, attr)
 
 
-if not any(isinstance(f, _SimImport) for f in _sys.meta_path):
-    _sys.meta_path.insert(0, _SimImport())   # ahead of the path finders: the name is ours
+# one finder, also after importlib.reload (which makes a new _SimImport class: drop the old one's)
+_sys.meta_path[:] = [f for f in _sys.meta_path
+                     if not (type(f).__name__ == "_SimImport" and type(f).__module__ == __name__)]
+_sys.meta_path.insert(0, _SimImport())   # ahead of the path finders: the name is ours
 
 
 def __getattr__(name):
-    # Sim imports warp and newton: load it on first use so `import corridorpush` stays light
     if name == "Sim":
-        from .sim import Sim
-
-        return Sim
+        return _sim_class()
     if name == "pretrained":   # torch only, no Warp
         from .learn.checkpoint import pretrained
 

@@ -81,6 +81,9 @@ def test_seeded_and_bad_input():
         protocol.make_trials((0.3,), (3,), 10)
     with pytest.raises(ValueError, match="trials"):
         protocol.make_trials((0.3,), (1,), 0)
+    for bad in (1.5, True, "3"):   # refused, not truncated to an int
+        with pytest.raises(ValueError, match=r"trials must be an integer in \[1, 100000\]"):
+            protocol.check_trials(bad)
     with pytest.raises(ValueError, match=r"sizes\[\]"):
         protocol.make_trials((-0.1,), (1,), 3)
     with pytest.raises(ValueError, match="goal_distance"):

@@ -273,7 +273,11 @@ def test_import_corridorpush_dot_sim_binds_the_class():
             "assert corridorpush.Sim is m.Sim is importlib.import_module('corridorpush.Sim')\n"
             "assert '__spec__' not in vars(m.Sim)\n"
             "import corridorpush.Sim as S; from corridorpush import Sim\n"
-            "assert S is Sim is m.Sim; print('ok')\n")
+            "assert S is Sim is m.Sim\n"
+            "importlib.reload(corridorpush)   # keeps one finder, and the import still works\n"
+            "assert sum(type(f).__name__ == '_SimImport' for f in sys.meta_path) == 1\n"
+            "del sys.modules['corridorpush.Sim']; import corridorpush.Sim as S2\n"
+            "assert S2 is m.Sim; print('ok')\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0 and out.stdout.strip().endswith("ok"), out.stderr[-2000:]
 

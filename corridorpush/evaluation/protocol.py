@@ -129,7 +129,10 @@ def _one_trial(rng: np.random.Generator, size: float, inside: bool, box_distance
 
 
 def check_trials(trials: int) -> int:
-    """Trials per (size, level) cell as an int, or a ValueError naming ``trials`` and its range."""
+    """Trials per (size, level) cell as an int, or a ValueError naming ``trials`` and its range.
+    A fraction (1.5) or a bool is refused, not truncated."""
+    if isinstance(trials, bool) or not isinstance(trials, (int, np.integer)):
+        raise ValueError(f"trials must be an integer in [1, 100000], got {trials!r}")
     if not (1 <= int(trials) <= 100000):
         raise ValueError(f"trials = {trials} is outside the allowed range [1, 100000]")
     return int(trials)
