@@ -1,0 +1,47 @@
+"""The README's "Use from Python" block runs as written (users paste it into notebooks), and what
+its comments claim holds: the observation, reward and cost shapes, the state views, a planner's
+task taking effect, and the shipped policy driving the Sim for 10 s without a fall or a NaN."""
+
+import re
+from pathlib import Path
+
+import numpy as np
+import torch
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def _use_from_python_block() -> str:
+    text = README.read_text()
+    section = text.split("## Use from Python", 1)[1]
+    m = re.search(r"```python\n(.*?)```", section, re.S)
+    assert m, "README: no python block under 'Use from Python'"
+    return m.group(1)
+
+
+def _claimed_shape(code: str, name: str) -> tuple:
+    m = re.search(re.escape(name) + r" \((\d+), (\d+)\)", code)
+    assert m, f"README block: no shape comment for {name}"
+    return int(m.group(1)), int(m.group(2))
+
+
+def test_readme_python_block_runs_and_its_comments_hold():
+    code = _use_from_python_block()
+    ns: dict = {}
+    exec(compile(code, str(README) + ":Use from Python", "exec"), ns)
+
+    out, host = ns["out"], ns["host"]   # from the first Sim (16 envs, default config)
+    assert tuple(host["actor_obs"].shape) == _claimed_shape(code, "obs.actor")
+    assert tuple(host["critic_obs"].shape) == _claimed_shape(code, "obs.critic")
+    assert out.reward.shape == (16,) and out.cost.shape == (16, 5)
+    assert {"terms", "episode"} <= set(out.info)
+    assert host["base_pos"].shape == (16, 3) and host["box_pos"].shape == (16, 3)
+    # the planner's task: envs 0 and 1 got its goals and were reset to its spawn
+    np.testing.assert_allclose(host["final_goal"][:2], [[2.5, 0.0], [2.5, 0.3]], atol=1e-6)
+    rel = host["box_pos"][:2, :2] - host["base_pos"][:2, :2]
+    np.testing.assert_allclose(rel, [[1.0, 0.0], [1.0, 0.0]], atol=0.05)
+
+    sim, obs = ns["sim"], ns["obs"]     # the shipped policy after its 500 steps
+    assert obs.actor.shape == (16, 690) and torch.isfinite(obs.actor).all()
+    height = (sim.state.base_pos[:, 2] - sim.state.terrain_height)
+    assert (height > 0.2).float().mean() >= 0.9, height
