@@ -1,6 +1,7 @@
 """The README's "Use from Python" block runs as written (users paste it into notebooks), and what
 its comments claim holds: the observation, reward and cost shapes, the state views, a planner's
-task taking effect, and the shipped policy driving the Sim for 10 s without a fall or a NaN."""
+task taking effect, and the shipped policy driving the Sim for 10 s without a fall or a NaN. And
+every command line in the README and docs/ names options its command has."""
 
 import re
 from pathlib import Path
@@ -45,3 +46,40 @@ def test_readme_python_block_runs_and_its_comments_hold():
     assert obs.actor.shape == (16, 690) and torch.isfinite(obs.actor).all()
     height = (sim.state.base_pos[:, 2] - sim.state.terrain_height)
     assert (height > 0.2).float().mean() >= 0.9, height
+
+
+def _documented_commands() -> list[list[str]]:
+    """Every ``corridorpush ...`` and ``python bench/....py`` command in the code blocks of the
+    README and docs/*.md, split into words, comments dropped (``a && b`` gives two commands)."""
+    import shlex
+
+    cmds = []
+    for doc in [README, *sorted((README.parent / "docs").glob("*.md"))]:
+        for block in re.findall(r"```(?:bash|sh)?\n(.*?)```", doc.read_text(), re.S):
+            for line in block.replace("\\\n", " ").splitlines():   # continued lines joined
+                for part in line.split("&&"):
+                    if part.strip().startswith(("corridorpush ", "python bench/", "python3 bench/")):
+                        cmds.append(shlex.split(part, comments=True))
+    return cmds
+
+
+def test_documented_command_lines_name_options_that_exist():
+    import subprocess
+    import sys
+
+    from corridorpush.cli import build_parser
+
+    cmds = _documented_commands()
+    assert len(cmds) >= 12, cmds
+    parser, helps = build_parser(), {}
+    for words in cmds:
+        if words[0] == "corridorpush" and words[1] != "bench":
+            parser.parse_args(words[1:])          # SystemExit (a test error) on an unknown option
+            continue
+        script = "bench/env_steps.py" if words[0] == "corridorpush" else words[1]
+        assert (README.parent / script).is_file(), script
+        if script not in helps:
+            helps[script] = subprocess.run([sys.executable, script, "--help"], cwd=README.parent,
+                                           capture_output=True, text=True, timeout=120).stdout
+        for flag in (w for w in words if w.startswith("--")):
+            assert re.search(re.escape(flag) + r"\b", helps[script]), (script, flag)
