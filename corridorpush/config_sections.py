@@ -41,6 +41,15 @@ def _check_value(name: str, v: float, lo: float = -math.inf, hi: float = math.in
         raise ValueError(f"{name} = {shown} is outside the allowed range {br}{lo}, {hi}]")
 
 
+def _check_int(name: str, v, lo: int, hi: int) -> int:
+    """``v`` as an int in [lo, hi]; a fraction (4.5), a bool or a string is refused, not cast."""
+    if isinstance(v, bool) or not isinstance(v, numbers.Integral):
+        raise ValueError(f"{name} must be an integer in [{lo}, {hi}], got {v!r}")
+    if not lo <= int(v) <= hi:
+        raise ValueError(f"{name} = {v} is outside the allowed range [{lo}, {hi}]")
+    return int(v)
+
+
 def check_seed(seed, owner: str = "") -> int:
     """``seed`` as an int in [0, 2**31) (every Warp and NumPy stream is salted from it), else a
     ValueError naming it (``owner``: a prefix such as ``"TaskLayer: "``)."""
@@ -80,7 +89,7 @@ class ObservationConfig:
     """Observations are clipped to +-clip after scaling (legged_gym convention)."""
 
     def validate(self):
-        _check_value("obs.history_length", self.history_length, 1, 100)
+        _check_int("obs.history_length", self.history_length, 1, 100)
         if self.corridor_order not in ("push", "given"):
             raise ValueError(f"obs.corridor_order = {self.corridor_order!r} is not allowed; "
                              "allowed: 'push', 'given'")

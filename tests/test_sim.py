@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import subprocess
 import sys
 
@@ -280,6 +281,31 @@ def test_import_corridorpush_dot_sim_binds_the_class():
             "assert S2 is m.Sim; print('ok')\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0 and out.stdout.strip().endswith("ok"), out.stderr[-2000:]
+
+
+def test_integer_config_fields_refuse_fractions():
+    # a fraction is refused, not truncated or carried into range(); each error names the field
+    for key, bad in (("num_envs", 1.5), ("decimation", 4.5), ("solver_iterations", 2.5),
+                     ("solver_ls_iterations", True), ("nconmax", 10.5), ("njmax", 20.5),
+                     ("max_triangle_pairs_per_env", 64.5), ("max_corridors", 3.5),
+                     ("obs.history_length", 2.5)):
+        cfg = SimConfig()
+        *sec, name = key.split(".")
+        setattr(getattr(cfg, sec[0]) if sec else cfg, name, bad)
+        prefix = "" if key == "num_envs" else ("" if sec else "sim.")
+        with pytest.raises(ValueError, match=re.escape(f"{prefix}{key} must be an integer in [")):
+            cfg.validate()
+    with pytest.raises(ValueError, match=r"sim.solver_iterations = 0 is outside the allowed range"):
+        SimConfig(solver_iterations=0).validate()
+    for key, bad in (("num_steps_per_env", 24.5), ("max_iterations", 10.5),
+                     ("num_learning_epochs", 5.5), ("num_mini_batches", 4.5),
+                     ("save_interval", 2.5), ("actor_hidden_dims", (512, 25.6))):
+        with pytest.raises(ValueError, match=rf"train.{key}(\[1\])? must be an integer in \["):
+            cp.TrainConfig(**{key: bad}).validate()
+    with pytest.raises(ValueError, match=r"train.seed = -1 is outside the allowed range"):
+        cp.TrainConfig(seed=-1).validate()
+    with pytest.raises(ValueError, match=r"train.critic_hidden_dims needs at least one"):
+        cp.TrainConfig(critic_hidden_dims=()).validate()
 
 
 def test_config_round_trip_and_presets():

@@ -69,8 +69,7 @@ def validate_train_config(cfg: TrainConfig, num_costs: int) -> TrainConfig:
               ("value_loss_coef", 0.0, 1e3, False), ("cost_value_loss_coef", 0.0, 1e3, False),
               ("cost_violation_loss_coef", 0.0, 1e3, False), ("weight_decay", 0.0, 1.0, False),
               ("np3o_penalty_init", 0.0, 1e6, True), ("np3o_penalty_growth", 1.0, 10.0, False),
-              ("cat_tau", 0.0, 1.0 - 1e-9, False), ("save_interval", 1, 1e9, False),
-              ("max_iterations", 0, 1e9, False))
+              ("cat_tau", 0.0, 1.0 - 1e-9, False))   # integer fields: TrainConfig.validate
     for name, lo, hi, lo_open in checks:
         v = float(getattr(cfg, name))
         if not math.isfinite(v) or v < lo or v > hi or (lo_open and v == lo):
@@ -79,10 +78,6 @@ def validate_train_config(cfg: TrainConfig, num_costs: int) -> TrainConfig:
     if cfg.np3o_penalty_max < cfg.np3o_penalty_init:
         raise ValueError(f"train.np3o_penalty_max = {cfg.np3o_penalty_max} must be >= "
                          f"train.np3o_penalty_init = {cfg.np3o_penalty_init}")
-    for name in ("actor_hidden_dims", "critic_hidden_dims"):
-        dims = tuple(getattr(cfg, name))
-        if not dims or any(int(d) != d or d < 1 for d in dims):
-            raise ValueError(f"train.{name} = {dims!r}: needs positive integer layer widths")
     if len(cfg.cat_p_max) != num_costs:
         raise ValueError(f"train.cat_p_max has {len(cfg.cat_p_max)} values but the env has "
                          f"{num_costs} costs; give one value in [0, 1] per cost")
