@@ -23,13 +23,14 @@ navigation rewards r_1 and r_3), made with :func:`dataclasses.replace`.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
 from .config_sections import (CorridorConfig, CostConfig,  # noqa: F401
                               ObservationConfig, RandomizationConfig, RewardConfig,
-                              TerrainConfig, _check_int, _check_range, _check_value,
-                              check_seed)
+                              TerrainConfig, _check_bool_fields, _check_int, _check_range,
+                              _check_value, check_seed)
 from .layout import (ACTOR_FRAME_DIM, ACTOR_TERMS, COST_NAMES, CRITIC_PRIV_DIM,  # noqa: F401
                      CRITIC_TERMS, REWARD_NAMES)
 
@@ -163,6 +164,11 @@ class SimConfig:
             raise ValueError("sim.default_joint_pos needs 12 values (FL, FR, RL, RR x hip, thigh, "
                              "calf)")
         _check_value("sim.spawn_height", self.spawn_height, 0.1, 2.0)
+        _check_value("sim.fall_height", self.fall_height, 0.0, 1.0)
+        _check_value("sim.fall_tilt", self.fall_tilt, 0.0, math.pi, lo_open=True)
+        _check_value("sim.max_base_speed", self.max_base_speed, 0.0, 1e4, lo_open=True)
+        _check_value("sim.rigid_gap", self.rigid_gap, 0.0, 1.0)
+        _check_value("sim.env_spacing", self.env_spacing, 0.0, 1e4)
         if self.solver_integrator not in ("implicitfast", "euler"):
             raise ValueError(f"sim.solver_integrator = {self.solver_integrator!r}; allowed: "
                              "implicitfast, euler")
@@ -190,8 +196,10 @@ class SimConfig:
                 raise ValueError(f"sim.obstacles[{i}] needs (cx, cy, size_x, size_y, height, yaw)")
             for j, nm in ((2, "size_x"), (3, "size_y"), (4, "height")):
                 _check_value(f"sim.obstacles[{i}].{nm}", ob[j], 0.0, 100.0, lo_open=True)
-        for sec in (self.obs, self.reward, self.cost, self.rand, self.corridor, self.terrain):
-            sec.validate()
+        _check_bool_fields(self, "sim.")
+        for name in ("obs", "reward", "cost", "rand", "corridor", "terrain"):
+            _check_bool_fields(getattr(self, name), name + ".")
+            getattr(self, name).validate()
         return self
 
     # -------------------------------------------------------------------- save / load
@@ -272,6 +280,7 @@ class TrainConfig:
             _check_value(f"train.cat_p_max[{i}]", p, 0.0, 1.0)
         _check_int("train.save_interval", self.save_interval, 1, 10**9)
         check_seed(self.seed, "train.")
+        _check_bool_fields(self, "train.")
         return self
 
     def to_dict(self) -> dict[str, Any]:

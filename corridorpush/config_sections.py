@@ -12,9 +12,12 @@ range checks every ``validate()`` uses.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import numbers
 from dataclasses import dataclass, field  # noqa: F401
+
+import numpy as np
 
 from .layout import COST_NAMES, REWARD_NAMES
 
@@ -48,6 +51,15 @@ def _check_int(name: str, v, lo: int, hi: int) -> int:
     if not lo <= int(v) <= hi:
         raise ValueError(f"{name} = {v} is outside the allowed range [{lo}, {hi}]")
     return int(v)
+
+
+def _check_bool_fields(obj, prefix: str) -> None:
+    """Every field of dataclass ``obj`` declared ``bool`` holds a bool: a string such as
+    ``"False"`` (an override that is not JSON) would otherwise count as true."""
+    for f in dataclasses.fields(obj):
+        v = getattr(obj, f.name)
+        if f.type in ("bool", bool) and not isinstance(v, (bool, np.bool_)):
+            raise ValueError(f"{prefix}{f.name} must be true or false, got {v!r}")
 
 
 def check_seed(seed, owner: str = "") -> int:
@@ -141,6 +153,7 @@ class RewardConfig:
             _check_value(f"reward.{n}", getattr(self, n), 0.0, 1e4)
         _check_value("reward.base_height_target", self.base_height_target, 0.05, 1.0)
         _check_value("reward.min_speed", self.min_speed, 0.0, 10.0, lo_open=True)
+        _check_value("reward.foot_clearance_target", self.foot_clearance_target, -1.0, 1.0)
 
 
 @dataclass

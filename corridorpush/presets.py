@@ -54,7 +54,8 @@ def load_configs(path: str | Path) -> tuple[SimConfig, TrainConfig | None]:
 
 
 def apply_overrides(cfg, overrides: list[str]):
-    """Apply ``a.b.c=value`` strings (values parsed as JSON, else kept as strings)."""
+    """Apply ``a.b.c=value`` strings (values parsed as JSON, else kept as strings; ``True`` and
+    ``False`` are bools too). The config's ``validate`` then refuses a value of the wrong kind."""
     for item in overrides:
         if "=" not in item:
             raise ValueError(f"override {item!r} must look like section.field=value")
@@ -73,5 +74,7 @@ def apply_overrides(cfg, overrides: list[str]):
             raise ValueError(f"override {key!r}: no field {parts[-1]!r}")
         if isinstance(value, list):
             value = tuple(tuple(v) if isinstance(v, list) else v for v in value)
+        if isinstance(getattr(obj, parts[-1]), bool) and raw in ("True", "False"):
+            value = raw == "True"   # Python spelling of a bool; other strings fail validation
         setattr(obj, parts[-1], value)
     return cfg

@@ -241,6 +241,8 @@ def test_validate_train_config_ranges():
         validate_train_config(TrainConfig(max_grad_norm=0.0), 5)
     with pytest.raises(ValueError, match="np3o_penalty_max"):
         validate_train_config(TrainConfig(np3o_penalty_max=0.5), 5)
+    with pytest.raises(ValueError, match=r"train.np3o_penalty_max = nan is outside"):
+        validate_train_config(TrainConfig(np3o_penalty_max=float("nan")), 5)
     with pytest.raises(ValueError, match="np3o_penalty_growth"):
         validate_train_config(TrainConfig(np3o_penalty_growth=0.9), 5)
     with pytest.raises(ValueError, match="constraint_method"):

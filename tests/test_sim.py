@@ -308,6 +308,29 @@ def test_integer_config_fields_refuse_fractions():
         cp.TrainConfig(critic_hidden_dims=()).validate()
 
 
+def test_unchecked_fields_now_checked_and_bools_stay_bools():
+    from corridorpush.presets import apply_overrides
+
+    for key, bad in (("fall_height", float("nan")), ("fall_tilt", 0.0), ("max_base_speed", -1.0),
+                     ("rigid_gap", 2.0), ("env_spacing", float("inf"))):
+        with pytest.raises(ValueError, match=re.escape(f"sim.{key} = ")):
+            SimConfig(**{key: bad}).validate()
+    cfg = SimConfig()
+    cfg.reward.foot_clearance_target = float("nan")
+    with pytest.raises(ValueError, match=r"reward.foot_clearance_target = nan is outside"):
+        cfg.validate()
+    # "--set corridor.curriculum=False" is a bool; "no" is refused, not taken as true
+    assert apply_overrides(SimConfig(), ["corridor.curriculum=False"]).corridor.curriculum is False
+    assert apply_overrides(SimConfig(), ["obs.noise=true"]).obs.noise is True
+    for key, bad in (("corridor.curriculum", "no"), ("terminate_on_base_contact", 1)):
+        cfg = apply_overrides(SimConfig(), [f"{key}={bad}"])
+        name = key if "." in key else "sim." + key
+        with pytest.raises(ValueError, match=re.escape(f"{name} must be true or false, got")):
+            cfg.validate()
+    with pytest.raises(ValueError, match=r"train.tf32 must be true or false, got 'yes'"):
+        cp.TrainConfig(tf32="yes").validate()
+
+
 def test_config_round_trip_and_presets():
     cfg = cp.preset("noc")
     assert not cfg.obs.corridor_obs

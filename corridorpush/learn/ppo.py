@@ -68,7 +68,8 @@ def validate_train_config(cfg: TrainConfig, num_costs: int) -> TrainConfig:
     checks = (("max_grad_norm", 0.0, 1e6, True), ("entropy_coef", 0.0, 1e3, False),
               ("value_loss_coef", 0.0, 1e3, False), ("cost_value_loss_coef", 0.0, 1e3, False),
               ("cost_violation_loss_coef", 0.0, 1e3, False), ("weight_decay", 0.0, 1.0, False),
-              ("np3o_penalty_init", 0.0, 1e6, True), ("np3o_penalty_growth", 1.0, 10.0, False),
+              ("np3o_penalty_init", 0.0, 1e6, True), ("np3o_penalty_max", 0.0, 1e6, True),
+              ("np3o_penalty_growth", 1.0, 10.0, False),
               ("cat_tau", 0.0, 1.0 - 1e-9, False))   # integer fields: TrainConfig.validate
     for name, lo, hi, lo_open in checks:
         v = float(getattr(cfg, name))
