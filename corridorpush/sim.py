@@ -31,7 +31,7 @@ from .env import Observation, StepResult
 from .kernels import actuation, gather, resets
 from .kernels import stats as _stats
 from .state import SimArrays, TorchState, allocate_sim_arrays, warp_fields
-from .task import TaskLayer
+from .task import TaskLayer, check_env_ids
 from .terrain_contacts import TerrainContacts
 
 
@@ -294,10 +294,10 @@ class Sim:
         self.task.clear_task(env_ids)
 
     def reset_envs(self, env_ids) -> Observation:
-        """Reset the given envs now (outside the step); others are untouched."""
-        ids = np.unique(np.asarray(env_ids, dtype=np.int64).reshape(-1))
-        if ids.size and (ids.min() < 0 or ids.max() >= self.num_envs):
-            raise ValueError(f"env_ids must lie in [0, {self.num_envs})")
+        """Reset the given envs now (outside the step); others are untouched. ``env_ids``: int
+        indices in [0, num_envs) (a list, array or tensor; repeats count once; empty: none)."""
+        ids = np.unique(check_env_ids(env_ids, self.num_envs, "reset_envs", allow_empty=True,
+                                    distinct=False))
         mask = np.zeros(self.num_envs, np.int32)
         mask[ids] = 1
         self._warp_waits_torch()

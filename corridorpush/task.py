@@ -193,7 +193,7 @@ class TaskLayer:
         they switch to the next corridor when its local goal is reached. The active corridor and
         local goal are written now; bodies move at the env's next reset (done by the Sim).
         """
-        ids = _as_env_ids(env_ids, self.num_envs)
+        ids = check_env_ids(env_ids, self.num_envs)
         v, g, lg, pose, box = _validate_task(ids, corridor_vertices, goal, local_goals, robot_pose,
                                             box_pos, self.cfg.max_corridors)
         s = v.shape[1]
@@ -226,7 +226,7 @@ class TaskLayer:
 
     def clear_task(self, env_ids) -> None:
         """Return envs to training sampling (from their next reset on)."""
-        ids = _as_env_ids(env_ids, self.num_envs)
+        ids = check_env_ids(env_ids, self.num_envs, "clear_task")
         self._sync()
         t = self._device_views()
         idx = torch.as_tensor(ids, dtype=torch.long, device=t["external"].device)
@@ -282,19 +282,23 @@ def _to_numpy(x, name: str) -> np.ndarray:
         raise ValueError(f"set_task: {name} must be a numeric array ({e})") from None
 
 
-def _as_env_ids(env_ids, num_envs: int) -> np.ndarray:
-    """(n,) distinct int env indices in [0, num_envs)."""
+def check_env_ids(env_ids, num_envs: int, owner: str = "set_task", allow_empty: bool = False,
+                distinct: bool = True) -> np.ndarray:
+    """(n,) int env indices in [0, num_envs) (``distinct``: no repeats; ``allow_empty``: n may be
+    0), else a ValueError naming ``owner``'s ``env_ids``. Floats and bools are refused, not cast."""
     if isinstance(env_ids, torch.Tensor):
         env_ids = env_ids.detach().cpu().numpy()
     ids = np.atleast_1d(np.asarray(env_ids))
+    if ids.size == 0 and allow_empty:
+        return np.zeros(0, np.int64)
     if ids.ndim != 1 or ids.size == 0 or not np.issubdtype(ids.dtype, np.integer):
-        raise ValueError(f"set_task: env_ids must be a non-empty 1-d array of integers, got "
-                         f"shape {ids.shape} dtype {ids.dtype}")
+        raise ValueError(f"{owner}: env_ids must be a {'' if allow_empty else 'non-empty '}1-d "
+                         f"array of integers, got shape {ids.shape} dtype {ids.dtype}")
     if ids.min() < 0 or ids.max() >= num_envs:
-        raise ValueError(f"set_task: env_ids must lie in the allowed range [0, {num_envs - 1}], "
+        raise ValueError(f"{owner}: env_ids must lie in the allowed range [0, {num_envs - 1}], "
                          f"got min {ids.min()} max {ids.max()}")
-    if np.unique(ids).size != ids.size:
-        raise ValueError("set_task: env_ids must be distinct")
+    if distinct and np.unique(ids).size != ids.size:
+        raise ValueError(f"{owner}: env_ids must be distinct")
     return ids.astype(np.int64)
 
 

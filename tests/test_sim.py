@@ -171,6 +171,17 @@ def test_reset_restores_the_initial_state():
     torch.testing.assert_close(sim._result.obs.actor[1], actor0[1], atol=1e-5, rtol=0)
     # the other envs were not touched by the reset
     assert not torch.allclose(sim.state.joint_pos[0], init["joint_pos"][0], atol=1e-3)
+    # env ids are integers in range: a float, a bool or an out-of-range id is refused, not cast
+    for bad, msg in (([1.5], "1-d array of integers, got shape (1,) dtype float64"),
+                     ([True], "dtype bool"), ([[0, 1]], "shape (1, 2)"),
+                     ([N], f"allowed range [0, {N - 1}]")):
+        with pytest.raises(ValueError, match=re.escape(f"reset_envs: env_ids must ") + ".*"
+                           + re.escape(msg)):
+            sim.reset_envs(bad)
+    with pytest.raises(ValueError, match=r"clear_task: env_ids must"):
+        sim.clear_task([0.5])
+    sim.reset_envs([])                                  # empty: nothing to reset
+    sim.reset_envs(torch.tensor([1, 1]))                # repeats count once
 
 
 def test_same_seed_same_trajectory():
