@@ -258,7 +258,7 @@ class Sim:
     def step(self, actions: torch.Tensor) -> StepResult:
         """Advance every env one policy step (decimation physics steps); done envs reset inside."""
         self._check_actions(actions)
-        self._action_in_t.copy_(actions)
+        self._action_in_t.copy_(actions.detach())   # a policy's output outside no_grad: no graph
         self._warp_waits_torch()
         with wp.ScopedDevice(self.wp_device):
             if not self._use_graph:

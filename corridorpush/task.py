@@ -202,7 +202,7 @@ class TaskLayer:
         idx = torch.as_tensor(ids, dtype=torch.long, device=t["seq_vertices"].device)
 
         def put(name, value, cols=None):
-            x = torch.as_tensor(value, dtype=t[name].dtype, device=t[name].device)
+            x = torch.as_tensor(value, dtype=t[name].dtype, device=t[name].device).detach()
             if cols is None:
                 t[name][idx] = x
             else:

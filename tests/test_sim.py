@@ -258,6 +258,18 @@ def test_bad_actions_raise_naming_the_parameter():
     sim.step(torch.zeros(N, 12))  # still usable afterwards
 
 
+def test_actions_with_autograd_history_leave_no_graph_in_the_sim():
+    # sim.step(policy(obs)) outside torch.no_grad(): the action buffer must not join (and keep
+    # alive, step after step) the policy's autograd graph
+    sim = make()
+    obs = sim.reset()
+    net = torch.nn.Linear(obs.actor.shape[1], 12)
+    for _ in range(3):
+        obs = sim.step(0.01 * net(obs.actor)).obs
+    assert not sim._action_in_t.requires_grad and sim._action_in_t.grad_fn is None
+    assert not obs.actor.requires_grad and not sim._result.reward.requires_grad
+
+
 def test_bad_construction_arguments():
     with pytest.raises(ValueError, match="num_envs"):
         cp.Sim(quiet_cfg(), num_envs=0, device="cpu")
