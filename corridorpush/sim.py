@@ -37,7 +37,7 @@ from .terrain_contacts import TerrainContacts
 
 def _resolve_device(device) -> wp.context.Device:
     try:
-        return wp.get_device(device)
+        return wp.get_device(str(device) if isinstance(device, torch.device) else device)
     except Exception as exc:  # noqa: BLE001
         avail = ", ".join(str(d) for d in wp.get_devices())
         raise ValueError(f"device = {device!r} is not available; allowed: {avail}") from exc
@@ -53,7 +53,7 @@ class Sim:
     Args:
         cfg: the configuration tree (``SimConfig()``, the paper's defaults, if None).
         num_envs: number of parallel envs (overrides ``cfg.num_envs``), >= 1.
-        device: Warp device, ``"cpu"`` or ``"cuda:0"``.
+        device: Warp device, ``"cpu"`` or ``"cuda:0"`` (a ``torch.device`` works too).
         seed: seed of every random draw (scene parameters, terrain, tasks, noise).
         validate_actions: check actions for NaN/inf at every step (one host sync); the trainer
             turns it off, non-finite actions are then zeroed and counted in ``info``.

@@ -48,6 +48,9 @@ def test_readme_python_block_runs_and_its_comments_hold():
     assert (height > 0.2).float().mean() >= 0.9, height
 
 
+_COMMANDS = ("corridorpush ", "python bench/", "python3 bench/")
+
+
 def _documented_commands() -> list[list[str]]:
     """Every ``corridorpush ...`` and ``python bench/....py`` command in the code blocks of the
     README and docs/*.md, split into words, comments dropped (``a && b`` gives two commands)."""
@@ -58,7 +61,7 @@ def _documented_commands() -> list[list[str]]:
         for block in re.findall(r"```(?:bash|sh)?\n(.*?)```", doc.read_text(), re.S):
             for line in block.replace("\\\n", " ").splitlines():   # continued lines joined
                 for part in line.split("&&"):
-                    if part.strip().startswith(("corridorpush ", "python bench/", "python3 bench/")):
+                    if part.strip().startswith(_COMMANDS):
                         cmds.append(shlex.split(part, comments=True))
     return cmds
 

@@ -275,6 +275,7 @@ def test_bad_construction_arguments():
         cp.Sim(quiet_cfg(), num_envs=0, device="cpu")
     with pytest.raises(ValueError, match="device"):
         cp.Sim(quiet_cfg(), num_envs=N, device="tpu:7")
+    assert cp.Sim(quiet_cfg(), num_envs=1, device=torch.device("cpu")).device == torch.device("cpu")
     cfg = quiet_cfg()
     cfg.rand.kp = (44.0, 36.0)
     with pytest.raises(ValueError, match=r"rand.kp: min 44.0 > max 36.0"):
