@@ -173,3 +173,20 @@ def test_cli_play_writes_outputs(tmp_path, monkeypatch):
     table = (out / "missions.md").read_text()
     assert "| straight_gap | full | 1 |" in table and "| corner | full | 2 |" in table
     assert (out / "missions_summary.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("argv, msg", [
+    (["play", "--mission", "dogleg", "--episode-s", "-1"], "episode_s = -1.0 is outside"),
+    (["play", "--mission", "dogleg", "--repeats", "0"], "repeats = 0 is outside"),
+    (["play", "--mission", "dogleg", "--arrival-tolerance", "0"], "arrival_tolerance = 0.0"),
+    (["evaluate", "--policy", "zero", "--trials", "2", "--episode-s", "0"], "episode_s = 0.0"),
+])
+def test_cli_refuses_bad_horizons_before_it_runs(argv, msg, tmp_path, capsys):
+    # refused first: no policy loaded, no "mission ... with ..." line, no output folder
+    from corridorpush.cli import main
+
+    out = tmp_path / "out"
+    assert main(argv + ["--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert msg in err and "mission " not in err and "evaluating" not in err
+    assert not out.exists()

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..config import apply_overrides, preset
-from . import harness, missions, plots, protocol, report, usd
+from . import harness, metrics, missions, plots, protocol, report, usd
 
 
 def _policy_args(p: argparse.ArgumentParser) -> None:
@@ -112,6 +112,7 @@ def run_evaluate(args) -> dict:
     """Evaluate every model on all cells; write table.md, results.json (and plots)."""
     out = Path(args.out)
     protocol.check_trials(args.trials)              # before anything is loaded or printed
+    _check_horizon_args(args)
     n = len(args.sizes) * len(args.levels) * int(args.trials)
 
     def cfg_of(base):
@@ -149,8 +150,19 @@ def _plot_trials(folder: Path, results: dict, per_cell: int) -> list[Path]:
     return written
 
 
+def _check_horizon_args(args) -> None:
+    """--arrival-tolerance, --episode-s (and --repeats) checked before a policy is loaded, a
+    folder made or a line printed."""
+    metrics.check_arrival_tolerance(args.arrival_tolerance)
+    if args.episode_s is not None:
+        harness.check_episode_s(args.episode_s, preset("full").policy_dt)
+    if not 1 <= getattr(args, "repeats", 1) <= 4096:    # missions.run_mission's range
+        raise ValueError(f"repeats = {args.repeats} is outside the allowed range [1, 4096]")
+
+
 def run_play(args) -> dict:
     """Run each mission; write <name>_result.json, <name>.png, missions.md (+ USD / GIF)."""
+    _check_horizon_args(args)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if args.usd:
