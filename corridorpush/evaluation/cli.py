@@ -156,8 +156,8 @@ def _check_horizon_args(args) -> None:
     metrics.check_arrival_tolerance(args.arrival_tolerance)
     if args.episode_s is not None:
         harness.check_episode_s(args.episode_s, preset("full").policy_dt)
-    if not 1 <= getattr(args, "repeats", 1) <= 4096:    # missions.run_mission's range
-        raise ValueError(f"repeats = {args.repeats} is outside the allowed range [1, 4096]")
+    if hasattr(args, "repeats"):     # play only
+        missions.check_repeats(args.repeats)
 
 
 def run_play(args) -> dict:

@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from ..config import SimConfig, preset
+from ..config_sections import _check_int
 from . import harness, metrics
 from .planner import Plan, PlannerConfig, check_corridors, footprint_radius, plan_corridors
 
@@ -231,16 +232,20 @@ class MissionResult:
                 "local_goals": self.plan.local_goals.tolist()}
 
 
+def check_repeats(repeats) -> int:
+    """Envs per mission as an int in [1, 4096], else a ValueError naming ``repeats``."""
+    return _check_int("repeats", repeats, 1, 4096)
+
+
 def run_mission(m: Mission, policy, cfg: SimConfig | None = None, device="cpu", seed: int = 0,
                 repeats: int = 1, arrival_tolerance: float = 0.25, episode_s: float | None = None,
                 sim_factory=None) -> MissionResult:
     """Plan ``m``, run ``repeats`` envs of it (same task, different noise streams) and score:
     reached the final goal, first arrival time, corridor violation time, obstacle contact steps."""
-    if not (1 <= int(repeats) <= 4096):
-        raise ValueError(f"repeats = {repeats} is outside the allowed range [1, 4096]")
+    n = check_repeats(repeats)
     metrics.check_arrival_tolerance(arrival_tolerance)    # before the rollout, not after it
     plan = m.plan()
-    k, n = len(plan.corridors), int(repeats)
+    k = len(plan.corridors)
     cfg = mission_config(m, cfg, n, k)
     horizon = harness.check_episode_s(m.episode_s if episode_s is None else episode_s,
                                       cfg.policy_dt)
