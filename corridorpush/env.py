@@ -67,3 +67,15 @@ class VecEnv(Protocol):
         ...
 
     def load_state_dict(self, state: dict[str, Any]) -> None: ...
+
+
+def resolve_device(device):
+    """The Warp device named by ``device`` (``"cpu"``, ``"cuda:0"`` or a ``torch.device``); an
+    unknown name raises a ValueError that lists the devices this machine has."""
+    import warp as wp                         # here, so that `import corridorpush` needs no Warp
+
+    try:
+        return wp.get_device(str(device) if isinstance(device, torch.device) else device)
+    except Exception as exc:  # noqa: BLE001
+        avail = ", ".join(str(d) for d in wp.get_devices())
+        raise ValueError(f"device = {device!r} is not available; allowed: {avail}") from exc

@@ -27,20 +27,12 @@ import newton
 from . import scene as _scene
 from .config import (ACTOR_FRAME_DIM, COST_NAMES, CRITIC_PRIV_DIM, REWARD_NAMES, SimConfig,
                      check_seed)
-from .env import Observation, StepResult
+from .env import Observation, StepResult, resolve_device
 from .kernels import actuation, gather, resets
 from .kernels import stats as _stats
 from .state import SimArrays, TorchState, allocate_sim_arrays, warp_fields
 from .task import TaskLayer, check_env_ids
 from .terrain_contacts import TerrainContacts
-
-
-def _resolve_device(device) -> wp.context.Device:
-    try:
-        return wp.get_device(str(device) if isinstance(device, torch.device) else device)
-    except Exception as exc:  # noqa: BLE001
-        avail = ", ".join(str(d) for d in wp.get_devices())
-        raise ValueError(f"device = {device!r} is not available; allowed: {avail}") from exc
 
 
 _DYNAMIC = ("_kp", "_kd", "_strength", "_offset", "_lag", "_disturbance")
@@ -72,7 +64,7 @@ class Sim:
         check_seed(seed)                     # before anything is built from it
         self.cfg = cfg
         self.num_envs = n = cfg.num_envs
-        self.wp_device = _resolve_device(device)
+        self.wp_device = resolve_device(device)
         self.device = torch.device("cpu" if self.wp_device.is_cpu else str(self.wp_device))
         self.seed = int(seed)
         self.validate_actions = validate_actions
@@ -96,6 +88,11 @@ class Sim:
         self._use_graph = use_graph
         self._graph = None
         self._steps = 0
+
+    def __repr__(self) -> str:
+        c = self.cfg
+        return (f"Sim(num_envs={self.num_envs}, device='{self.device}', terrain='{c.terrain.kind}', "
+                f"terrain_contacts='{c.terrain_contacts}', seed={self.seed}, steps={self._steps})")
 
     # ------------------------------------------------------------------------------- build
     def _build(self, cfg: SimConfig, n: int) -> None:

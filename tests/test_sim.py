@@ -275,7 +275,12 @@ def test_bad_construction_arguments():
         cp.Sim(quiet_cfg(), num_envs=0, device="cpu")
     with pytest.raises(ValueError, match="device"):
         cp.Sim(quiet_cfg(), num_envs=N, device="tpu:7")
-    assert cp.Sim(quiet_cfg(), num_envs=1, device=torch.device("cpu")).device == torch.device("cpu")
+    sim = cp.Sim(quiet_cfg(), num_envs=1, device=torch.device("cpu"), seed=3)
+    assert sim.device == torch.device("cpu")
+    sim.reset()
+    sim.step(torch.zeros(1, 12))
+    assert repr(sim) == (f"Sim(num_envs=1, device='cpu', terrain='{sim.cfg.terrain.kind}', "
+                         f"terrain_contacts='{sim.cfg.terrain_contacts}', seed=3, steps=1)")
     cfg = quiet_cfg()
     cfg.rand.kp = (44.0, 36.0)
     with pytest.raises(ValueError, match=r"rand.kp: min 44.0 > max 36.0"):
