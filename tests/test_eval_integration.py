@@ -78,3 +78,35 @@ def test_real_sim_takes_the_task_and_legs_match_feet():
     feet = sim.state.foot_pos.numpy()[[0, 3]]
     assert np.abs(fk - feet).max() < FOOT_TOL
     assert traj.box_size0 is not None and (traj.box_size0 > 0).all()
+
+
+def test_evaluate_an_export_beside_its_checkpoint(tmp_path):
+    """`corridorpush evaluate --checkpoint <export>`: the exported files run through their own
+    runtimes (TorchScript, ONNX Runtime) and act like the checkpoint they came from; the config
+    comes from the contract. Also a play run of the export folder."""
+    from corridorpush.deploy import export
+    from corridorpush.learn.checkpoint import pretrained_path
+
+    ckpt = pretrained_path("full")
+    assert not export.is_export(ckpt)             # full.json beside it is notes, not a contract
+    out = tmp_path / "export"
+    export.export_checkpoint(ckpt, out)
+    assert export.is_export(out) and export.is_export(out / "policy.onnx")
+    cfg = harness.checkpoint_config(out)
+    assert cfg.to_dict() == harness.checkpoint_config(ckpt).to_dict()
+    kw = dict(sizes=(0.4,), levels=(1, 2), trials=2, episode_s=1.0)
+    ecfg = harness.eval_config(cfg, "flat")
+    ref = harness.evaluate(harness.checkpoint_policy(ckpt), ecfg, **kw).trajectories
+    ts = harness.checkpoint_policy(out / "policy.pt")
+    assert ts.backend == "torchscript"
+    got = harness.evaluate(ts, ecfg, **kw).trajectories
+    assert np.allclose(got.box_xy, ref.box_xy, atol=1e-5)         # bit-equal seen (CPU)
+    assert np.allclose(got.base_xy, ref.base_xy, atol=1e-5)
+    assert np.abs(ref.base_xy[-1] - ref.base_xy[0]).max() > 0.05     # the robot walked
+    onnx = harness.checkpoint_policy(out / "policy.onnx")
+    if onnx.backend == "onnx":                   # onnxruntime installed ([dev] has it)
+        got = harness.evaluate(onnx, ecfg, **kw).trajectories
+        assert np.allclose(got.base_xy, ref.base_xy, atol=1e-3)   # 1.5e-6 m seen (CPU)
+    res = cli.main(["play", "--mission", "straight_gap", "--checkpoint", f"exp={out}",
+                    "--episode-s", "1", "--out", str(tmp_path / "play")])
+    assert (tmp_path / "play" / "straight_gap_exp.png").is_file() and res == 0

@@ -2,6 +2,7 @@
 ``corridorpush play`` against the Sim-shaped stand-in."""
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -180,6 +181,8 @@ def test_cli_play_writes_outputs(tmp_path, monkeypatch):
     (["play", "--mission", "dogleg", "--repeats", "0"], "repeats = 0 is outside"),
     (["play", "--mission", "dogleg", "--arrival-tolerance", "0"], "arrival_tolerance = 0.0"),
     (["evaluate", "--policy", "zero", "--trials", "2", "--episode-s", "0"], "episode_s = 0.0"),
+    (["play", "--mission", "moon"], "mission = 'moon' is neither a file nor a packaged"),
+    (["play", "--mission", "dogleg", "--checkpoint", "/no/such.pt"], "'/no/such.pt' does not"),
 ])
 def test_cli_refuses_bad_horizons_before_it_runs(argv, msg, tmp_path, capsys):
     # refused first: no policy loaded, no "mission ... with ..." line, no output folder
@@ -188,5 +191,5 @@ def test_cli_refuses_bad_horizons_before_it_runs(argv, msg, tmp_path, capsys):
     out = tmp_path / "out"
     assert main(argv + ["--out", str(out)]) == 2
     err = capsys.readouterr().err
-    assert msg in err and "mission " not in err and "evaluating" not in err
+    assert msg in err and re.search(r"mission \S+ with ", err) is None and "evaluating" not in err
     assert not out.exists()

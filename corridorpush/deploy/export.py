@@ -359,6 +359,26 @@ def _contract_path(path: Path) -> Path:
     return path
 
 
+def is_export(path: str | Path) -> bool:
+    """True if ``path`` names an export (its folder, ``policy.json``, ``policy.pt`` or
+    ``policy.onnx``): the contract it points to exists and carries the contract's format tag. A
+    learner checkpoint, or a shipped ``full.pt`` beside its ``full.json`` notes, is not one."""
+    cpath = _contract_path(Path(path))
+    if not cpath.is_file() or cpath.suffix != ".json":
+        return False
+    try:
+        return json.loads(cpath.read_text()).get("format") == CONTRACT_FORMAT
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
+def export_config(path: str | Path) -> SimConfig | None:
+    """The SimConfig an export was trained with (its contract's ``sim_config``), None if the
+    contract carries none."""
+    sim = PolicyContract.load(_contract_path(Path(path))).sim_config
+    return SimConfig.from_dict(sim) if sim is not None else None
+
+
 def load_exported(path: str | Path, backend: str = "auto", num_threads: int = 1) -> ExportedPolicy:
     """Load an export (its folder, ``policy.json``, ``policy.pt`` or ``policy.onnx``) and check it.
 

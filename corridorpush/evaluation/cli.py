@@ -21,7 +21,8 @@ from . import harness, metrics, missions, plots, protocol, report, usd
 def _policy_args(p: argparse.ArgumentParser) -> None:
     src = p.add_mutually_exclusive_group(required=False)
     src.add_argument("--checkpoint", nargs="+", metavar="[NAME=]PATH",
-                     help="training checkpoint(s): model_*.pt or a run folder (its model_latest.pt); "
+                     help="training checkpoint(s): model_*.pt or a run folder (its model_latest.pt), or "
+                          "an export (its folder, policy.pt or policy.onnx: run as deployed); "
                           "NAME labels the table column (default: the pretrained policy shipped "
                           "in the package, corridorpush/policies/full.pt)")
     src.add_argument("--policy", choices=("zero", "random", "scripted"),
@@ -163,8 +164,6 @@ def _check_horizon_args(args) -> None:
 def run_play(args) -> dict:
     """Run each mission; write <name>_result.json, <name>.png, missions.md (+ USD / GIF)."""
     _check_horizon_args(args)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     if args.usd:
         usd.require_usd()
     names = list(missions.packaged_missions()) if args.mission == ["all"] else args.mission
@@ -173,8 +172,11 @@ def run_play(args) -> dict:
     def cfg_of(base):
         return apply_overrides(preset(base) if isinstance(base, str) else base, args.override)
 
+    models = _models(args, int(args.repeats), cfg_of)   # missions and policies load first:
+    out = Path(args.out)                                 # a bad name makes no folder
+    out.mkdir(parents=True, exist_ok=True)
     rows, files, scenes = [], {}, []
-    for name, policy, cfg in _models(args, int(args.repeats), cfg_of):
+    for name, policy, cfg in models:
         for m in ms:
             print(f"mission {m.name} with {name}", file=sys.stderr)
             res = missions.run_mission(m, policy, cfg, args.device, args.seed, args.repeats,

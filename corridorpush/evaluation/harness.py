@@ -95,7 +95,12 @@ def _resolve(path: str | Path) -> Path:
 
 def checkpoint_policy(path: str | Path, device="cpu") -> Policy:
     """The deterministic actor (normaliser + mean action) of a training checkpoint file or run
-    folder, as rebuilt by the learner's ``load_policy``."""
+    folder, as rebuilt by the learner's ``load_policy``; or an export (``corridorpush export``'s
+    folder, policy.json, policy.pt or policy.onnx), run as deployed (:func:`exported_policy`)."""
+    from ..deploy.export import is_export
+
+    if is_export(path):
+        return exported_policy(path, device)
     pol = _load_policy(_resolve(path), device)
 
     def act(obs):
@@ -103,6 +108,25 @@ def checkpoint_policy(path: str | Path, device="cpu") -> Policy:
             return pol(obs)
 
     act.dims = getattr(pol, "dims", None)
+    return act
+
+
+def exported_policy(path: str | Path, device="cpu") -> Policy:
+    """An exported policy file run through its own runtime (``deploy.load_exported``: ONNX
+    Runtime for a .onnx path or a folder when onnxruntime is installed, else TorchScript), on
+    the CPU: each step copies the observations to the host and the actions back, one host sync
+    a step. Evaluating the export beside its checkpoint shows that what ships acts like what
+    trained."""
+    from ..deploy.export import load_exported
+
+    exp = load_exported(path)
+
+    def act(obs):
+        a = exp(obs.detach().to("cpu", torch.float32).numpy())
+        return torch.as_tensor(a, device=obs.device)
+
+    act.dims = dict(num_actor_obs=exp.contract.obs_dim, num_actions=exp.contract.action_dim)
+    act.backend = exp.backend
     return act
 
 
@@ -131,7 +155,11 @@ def eval_config(base: str | SimConfig = "full", terrain: str = "mixed") -> SimCo
 
 def checkpoint_config(path: str | Path) -> SimConfig | None:
     """The SimConfig a checkpoint was trained with: its ``configs["sim"]`` entry, else the
-    ``config.json`` of its run folder; None if neither has one."""
+    ``config.json`` of its run folder (an export: its contract's); None if neither has one."""
+    from ..deploy.export import export_config, is_export
+
+    if is_export(path):              # the training config travels in the contract
+        return export_config(path)
     p = _resolve(path)
     try:
         from ..learn.checkpoint import read_checkpoint

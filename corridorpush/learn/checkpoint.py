@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 import random
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -72,6 +73,10 @@ def read_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     """Load and check a checkpoint. FileNotFoundError if missing; ValueError if it is corrupt,
     truncated, or not a corridorpush learner checkpoint."""
     p = resolve_checkpoint(path)
+    if zipfile.is_zipfile(p) and any("/code/" in n for n in zipfile.ZipFile(p).namelist()):
+        raise ValueError(f"checkpoint {p} is a TorchScript file, not a learner checkpoint; an "
+                         "export (its folder, or a policy.pt with its policy.json beside it) is "
+                         "evaluated and played as deployed")
     try:
         # weights_only=False: env.state_dict() may hold arbitrary picklable objects; only load
         # checkpoints from run folders you trust.
