@@ -17,6 +17,7 @@ motor offset and actuation lag are redrawn at every reset in our own actuation k
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -191,7 +192,11 @@ def build_scene(cfg: SimConfig, num_envs: int, device, seed: int) -> Scene:
                 label=f"obstacle_{j}")
         scene.end_world()
 
-    model = scene.finalize(device=device)
+    with warnings.catch_warnings():
+        # the only heightfields are the terrain patches, one a world: a pair of them never
+        # meets, so Newton's note that it skips heightfield-heightfield pairs says nothing here
+        warnings.filterwarnings("ignore", message="Heightfield-vs-heightfield collision")
+        model = scene.finalize(device=device)
     if not terrain.flat and cfg.contacts == "newton":
         _fix_heightfield_aabbs(model)
     return Scene(model, params, terrain, shape_index, obstacle_shapes, robot_range, box_shape,

@@ -521,3 +521,18 @@ def test_triangle_pair_capacity_per_env(monkeypatch):
         SimConfig(max_triangle_pairs_per_env=-1).validate()
     with pytest.raises(ValueError, match="sim.contact_hashtable_factor = 0.0 is outside"):
         SimConfig(contact_hashtable_factor=0.0).validate()
+
+
+def test_terrain_scene_builds_without_warnings():
+    # Newton warns at finalize that it skips heightfield-heightfield pairs; ours (one terrain
+    # patch a world) never meet, so the Sim filters that one note and nothing else
+    import warnings
+
+    from corridorpush import scene
+
+    cfg = quiet_cfg()
+    cfg.terrain.kind = "mixed"
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        scene.build_scene(cfg.validate(), 2, wp.get_device("cpu"), 0)
+    assert [str(w.message) for w in caught] == []
