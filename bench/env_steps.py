@@ -177,7 +177,8 @@ def main(argv=None) -> int:
         p.error(f"--steps {args.steps} and --repeats {args.repeats}: allowed range [1, inf)")
     if not (0.0 <= args.min_time_s <= 600.0):
         p.error(f"--min-time-s {args.min_time_s}: allowed range [0, 600]")
-    wp.config.quiet = True
+    from corridorpush.env import quiet_warp
+    quiet_warp()
     import corridorpush as cp
     from corridorpush.config import apply_overrides
 

@@ -34,7 +34,6 @@ import sys
 import time
 
 import torch
-import warp as wp
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from env_steps import sanity  # noqa: E402  (the bench's settle-and-check)
@@ -123,7 +122,8 @@ def main(argv=None) -> int:
     if args.envs < 1 or args.iterations < 1:
         raise SystemExit(f"--envs {args.envs} and --iterations {args.iterations}: "
                          "allowed range [1, inf)")
-    wp.config.quiet = True
+    from corridorpush.env import quiet_warp
+    quiet_warp()
     sim, runner = build(args)
     check = sanity(sim)
     print(f"sanity: {check}", flush=True)

@@ -62,8 +62,8 @@ def main(argv=None) -> int:
         raise SystemExit(f"--trials {args.trials}: allowed range [1, 10000]")
     import numpy as np
     import torch
-    import warp as wp
-    wp.config.quiet = True
+    from corridorpush.env import quiet_warp
+    quiet_warp()
     from corridorpush.evaluation import harness, metrics
 
     out = Path(args.out)

@@ -62,8 +62,8 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     if args.envs < 1:
         raise SystemExit(f"--envs {args.envs}: allowed range [1, inf)")
-    import warp as wp
-    wp.config.quiet = True
+    from corridorpush.env import quiet_warp
+    quiet_warp()
     from corridorpush.config import SimConfig, apply_overrides
     from corridorpush.evaluation import harness
     from corridorpush.learn.checkpoint import pretrained_path

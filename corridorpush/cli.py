@@ -68,6 +68,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _execute(args: argparse.Namespace) -> int:
+    if args.command in ("train", "evaluate", "play", "bench"):     # the commands that build Sims
+        from .env import quiet_warp
+
+        quiet_warp()        # Warp's banner and one "Module ... load" line per module: off
     result = args._run(args)
     return result if isinstance(result, int) else 0
 

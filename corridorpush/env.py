@@ -79,3 +79,12 @@ def resolve_device(device):
     except Exception as exc:  # noqa: BLE001
         avail = ", ".join(str(d) for d in wp.get_devices())
         raise ValueError(f"device = {device!r} is not available; allowed: {avail}") from exc
+
+
+def quiet_warp() -> None:
+    """Warp's info lines (its banner, one "Module ... load" line per kernel module) off; warnings
+    and errors stay. For the command line and the benchmarks: Warp 1.19 reads
+    ``wp.config.log_level`` (its ``quiet`` flag is gone)."""
+    import warp as wp
+
+    wp.config.log_level = wp.LOG_WARNING

@@ -110,3 +110,20 @@ def test_evaluate_an_export_beside_its_checkpoint(tmp_path):
     res = cli.main(["play", "--mission", "straight_gap", "--checkpoint", f"exp={out}",
                     "--episode-s", "1", "--out", str(tmp_path / "play")])
     assert (tmp_path / "play" / "straight_gap_exp.png").is_file() and res == 0
+
+
+def test_cli_silences_warps_info_lines(tmp_path):
+    # Warp 1.19 reads wp.config.log_level (its `quiet` flag is gone): the CLI sets it to
+    # warnings, so the main job prints no banner and no "Module ... load" line per kernel module
+    import warp as wp
+
+    from corridorpush.cli import main
+
+    before = wp.config.log_level
+    try:
+        wp.config.log_level = wp.LOG_INFO
+        assert main(["play", "--mission", "straight_gap", "--policy", "zero", "--repeats", str(N),
+                     "--episode-s", "0.1", "--out", str(tmp_path / "p")]) == 0
+        assert wp.config.log_level == wp.LOG_WARNING
+    finally:
+        wp.config.log_level = before

@@ -183,10 +183,10 @@ def checkpoint_eval_config(path: str | Path, base: str = "full",
 # ------------------------------------------------------------------------------- rollout
 def make_sim(cfg: SimConfig, num_envs: int, device, seed: int):
     """The real Sim (``corridorpush.sim.Sim``)."""
-    import warp as wp
+    from ..env import quiet_warp
+    from ..sim import Sim
 
-    wp.config.quiet = True
-    from ..sim import Sim  # imported when a real run needs it
+    quiet_warp()  # imported when a real run needs it
 
     return Sim(cfg, num_envs=num_envs, device=device, seed=seed)
 
