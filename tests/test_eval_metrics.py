@@ -178,3 +178,37 @@ def test_policies_shapes_and_determinism():
         harness.make_policy("clever", 3)
     with pytest.raises(ValueError, match="checkpoint"):
         harness.checkpoint_policy("/nonexistent/model_1.pt")
+
+
+class _Stream:
+    def __init__(self, tty: bool):
+        self.tty, self.text = tty, ""
+
+    def isatty(self) -> bool:
+        return self.tty
+
+    def write(self, s: str) -> None:
+        self.text += s
+
+    def flush(self) -> None:
+        pass
+
+
+def test_progress_printer_terminal_and_log():
+    from corridorpush.evaluation.report import progress_printer
+
+    log = _Stream(tty=False)                  # a log: one line at each tenth, no carriage returns
+    p = progress_printer("dogleg", log)
+    for t in range(50, 1001, 50):
+        p(t, 1000)
+    lines = log.text.splitlines()
+    assert "\r" not in log.text and len(lines) == 10
+    assert lines[0] == "  dogleg: step 100/1000" and lines[-1] == "  dogleg: step 1000/1000"
+    term = _Stream(tty=True)                  # a terminal: one line rewritten, ended at the end
+    p = progress_printer("", term)
+    p(50, 120)
+    p(100, 120)
+    p.finish()                                # a rollout that stopped early ends its line
+    assert term.text == "\r  step 50/120\r  step 100/120\n"
+    p(120, 120)
+    assert term.text.endswith("\r  step 120/120\n")

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -122,6 +121,7 @@ def _concat(outcomes):
 def run_sim2sim(args) -> int:
     from ..evaluation import metrics
     from ..evaluation.missions import load_mission
+    from ..evaluation.report import progress_printer
     from .export import load_exported
     from .sim2sim import simulate_mission
     if not 1 <= args.repeats <= 1000:
@@ -137,13 +137,12 @@ def run_sim2sim(args) -> int:
     for m in missions:
         runs, outs = [], []
         for rep in range(args.repeats):
-            def progress(t, n, name=m.name):
-                print(f"\r  {name}: step {t}/{n}", end="", file=sys.stderr, flush=True)
+            progress = progress_printer(m.name)
             r = simulate_mission(pol, m, episode_s=args.episode_s,
                                  arrival_tolerance=args.tolerance, friction=args.friction,
                                  noise_seed=rep if args.noise else None, progress=progress,
                                  solver_iterations=args.solver_iterations)
-            print(file=sys.stderr)
+            progress.finish()
             o = r.result.outcomes
             t_arr = o.first_arrival_time[0]
             print(f"{m.name}[{rep}]: success={bool(o.success[0])} arrived={bool(o.arrived[0])} "

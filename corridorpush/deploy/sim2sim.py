@@ -316,7 +316,7 @@ def simulate_mission(policy: ExportedPolicy | Callable[[np.ndarray], np.ndarray]
                         ("robot_cost_out", cost_r), ("box_cost_out", cost_b)):
             rec[name].append(v)
         snap()
-        if progress is not None and (t + 1) % 50 == 0:
+        if progress is not None and ((t + 1) % 50 == 0 or t + 1 == steps):
             progress(t + 1, steps)
         if done:
             break

@@ -105,10 +105,6 @@ def _models(args, num_envs: int, cfg_of) -> list[tuple[str, object, object]]:
     return out
 
 
-def _progress(t, total):
-    print(f"\r  step {t}/{total}", end="" if t < total else "\n", file=sys.stderr, flush=True)
-
-
 def run_evaluate(args) -> dict:
     """Evaluate every model on all cells; write table.md, results.json (and plots)."""
     out = Path(args.out)
@@ -126,7 +122,7 @@ def run_evaluate(args) -> dict:
         results[name] = harness.evaluate(
             policy, cfg, args.sizes, args.levels, args.trials, args.device, args.seed,
             arrival_tolerance=args.arrival_tolerance, episode_s=args.episode_s,
-            progress=_progress)
+            progress=report.progress_printer())
     meta = {"command": "evaluate", "policy": args.policy, "checkpoint": args.checkpoint,
             "preset": args.preset, "override": args.override}
     paths = report.write_reports(out, results, args.compare_paper, meta)

@@ -202,7 +202,7 @@ def rollout(sim, policy: Policy, steps: int, detail_ids=None, progress=None,
         out = sim.step(policy(obs.actor))
         rec.record(t, sim, out)
         obs = out.obs
-        if progress is not None and (t + 1) % 50 == 0:
+        if progress is not None and ((t + 1) % 50 == 0 or t + 1 == steps):
             progress(t + 1, steps)
     return rec.finish()
 

@@ -196,3 +196,35 @@ def mission_table(rows: list[tuple[str, str, dict]]) -> str:
                      f"{_fmt(s['time_mean'], 2)} | {_fmt(s['violation_time_mean'], 2)} | "
                      f"{_fmt(s['obstacle_contact_rate'], 1)} | {s['falls']} |")
     return "\n".join(lines) + "\n"
+
+
+def progress_printer(label: str = "", stream=None):
+    """``progress(t, total)`` for long rollouts, on stderr: on a terminal one line rewritten in
+    place; in a log (not a terminal) a line at each tenth of the way, so that logs stay short.
+    ``progress.finish()`` ends a terminal line left open by a rollout that stopped early."""
+    import sys
+
+    stream = stream if stream is not None else sys.stderr
+    tty = hasattr(stream, "isatty") and stream.isatty()
+    head = f"  {label}: " if label else "  "
+    shown, open_line = [-1], [False]
+
+    def progress(t: int, total: int) -> None:
+        if tty:
+            print(f"\r{head}step {t}/{total}", end="", file=stream, flush=True)
+            open_line[0] = True
+            if t >= total:
+                finish()
+            return
+        tenth = (10 * t) // max(1, total)
+        if tenth > shown[0] and (tenth > 0 or t >= total):
+            shown[0] = tenth
+            print(f"{head}step {t}/{total}", file=stream, flush=True)
+
+    def finish() -> None:
+        if open_line[0]:
+            print(file=stream, flush=True)
+            open_line[0] = False
+
+    progress.finish = finish
+    return progress
