@@ -100,7 +100,7 @@ def checkpoint_policy(path: str | Path, device="cpu") -> Policy:
     from ..deploy.export import is_export
 
     if is_export(path):
-        return exported_policy(path, device)
+        return exported_policy(path)
     pol = _load_policy(_resolve(path), device)
 
     def act(obs):
@@ -111,11 +111,11 @@ def checkpoint_policy(path: str | Path, device="cpu") -> Policy:
     return act
 
 
-def exported_policy(path: str | Path, device="cpu") -> Policy:
+def exported_policy(path: str | Path) -> Policy:
     """An exported policy file run through its own runtime (``deploy.load_exported``: ONNX
     Runtime for a .onnx path or a folder when onnxruntime is installed, else TorchScript), on
-    the CPU: each step copies the observations to the host and the actions back, one host sync
-    a step. Evaluating the export beside its checkpoint shows that what ships acts like what
+    the CPU whatever the Sim's device: each step copies the observations to the host and the
+    actions back to the observations' device, one host sync a step. Evaluating the export beside its checkpoint shows that what ships acts like what
     trained."""
     from ..deploy.export import load_exported
 
@@ -184,10 +184,9 @@ def checkpoint_eval_config(path: str | Path, base: str = "full",
 def make_sim(cfg: SimConfig, num_envs: int, device, seed: int):
     """The real Sim (``corridorpush.sim.Sim``)."""
     from ..env import quiet_warp
-    from ..sim import Sim
+    from ..sim import Sim  # imported when a real run needs it
 
-    quiet_warp()  # imported when a real run needs it
-
+    quiet_warp()
     return Sim(cfg, num_envs=num_envs, device=device, seed=seed)
 
 
