@@ -29,8 +29,8 @@ from typing import Any
 
 from .config_sections import (CorridorConfig, CostConfig,  # noqa: F401
                               ObservationConfig, RandomizationConfig, RewardConfig,
-                              TerrainConfig, _check_bool_fields, _check_int, _check_range,
-                              _check_value, check_seed)
+                              TerrainConfig, _check_bool_fields, _check_range, _check_value,
+                              check_int, check_seed)
 from .layout import (ACTOR_FRAME_DIM, ACTOR_TERMS, COST_NAMES, CRITIC_PRIV_DIM,  # noqa: F401
                      CRITIC_TERMS, REWARD_NAMES)
 
@@ -154,9 +154,9 @@ class SimConfig:
         return int(round(self.episode_length_s / self.policy_dt))
 
     def validate(self) -> "SimConfig":
-        _check_int("num_envs", self.num_envs, 1, 1 << 20)
+        check_int("num_envs", self.num_envs, 1, 1 << 20)
         _check_value("sim.dt", self.dt, 1e-4, 0.05)
-        _check_int("sim.decimation", self.decimation, 1, 100)
+        check_int("sim.decimation", self.decimation, 1, 100)
         _check_value("sim.episode_length_s", self.episode_length_s, 0.1, 3600.0)
         _check_value("sim.action_scale", self.action_scale, 0.0, 10.0, lo_open=True)
         _check_value("sim.hip_scale_reduction", self.hip_scale_reduction, 0.0, 1.0, lo_open=True)
@@ -174,8 +174,8 @@ class SimConfig:
                              "implicitfast, euler")
         if self.solver_cone not in ("pyramidal", "elliptic"):
             raise ValueError(f"sim.solver_cone = {self.solver_cone!r}; allowed: pyramidal, elliptic")
-        _check_int("sim.solver_iterations", self.solver_iterations, 1, 1000)
-        _check_int("sim.solver_ls_iterations", self.solver_ls_iterations, 1, 1000)
+        check_int("sim.solver_iterations", self.solver_iterations, 1, 1000)
+        check_int("sim.solver_ls_iterations", self.solver_ls_iterations, 1, 1000)
         _check_value("sim.solver_impratio", self.solver_impratio, 0.0, 1000.0, lo_open=True)
         if self.terrain_colliders not in TERRAIN_COLLIDERS:
             raise ValueError(f"sim.terrain_colliders = {self.terrain_colliders!r}; allowed: "
@@ -185,12 +185,12 @@ class SimConfig:
                              "newton, probes")
         if self.contacts != "newton":
             raise ValueError(f"sim.contacts = {self.contacts!r}; allowed: newton")
-        _check_int("sim.max_triangle_pairs_per_env", self.max_triangle_pairs_per_env, 0, 100000)
+        check_int("sim.max_triangle_pairs_per_env", self.max_triangle_pairs_per_env, 0, 100000)
         _check_value("sim.contact_hashtable_factor", self.contact_hashtable_factor, 0.0, 16.0,
                      lo_open=True)
-        _check_int("sim.nconmax", self.nconmax, 8, 4096)
-        _check_int("sim.njmax", self.njmax, 16, 16384)
-        _check_int("sim.max_corridors", self.max_corridors, 1, 64)
+        check_int("sim.nconmax", self.nconmax, 8, 4096)
+        check_int("sim.njmax", self.njmax, 16, 16384)
+        check_int("sim.max_corridors", self.max_corridors, 1, 64)
         for i, ob in enumerate(self.obstacles):
             if len(ob) != 6:
                 raise ValueError(f"sim.obstacles[{i}] needs (cx, cy, size_x, size_y, height, yaw)")
@@ -255,14 +255,14 @@ class TrainConfig:
     H100's plain-FP32 rate. The Sim does not use torch matmuls."""
 
     def validate(self) -> "TrainConfig":
-        _check_int("train.num_steps_per_env", self.num_steps_per_env, 1, 10000)
-        _check_int("train.max_iterations", self.max_iterations, 0, 10**9)
+        check_int("train.num_steps_per_env", self.num_steps_per_env, 1, 10000)
+        check_int("train.max_iterations", self.max_iterations, 0, 10**9)
         _check_value("train.gamma", self.gamma, 0.0, 1.0)
         _check_value("train.lam", self.lam, 0.0, 1.0)
         _check_value("train.clip_param", self.clip_param, 0.0, 1.0, lo_open=True)
         _check_value("train.learning_rate", self.learning_rate, 0.0, 1.0, lo_open=True)
-        _check_int("train.num_learning_epochs", self.num_learning_epochs, 1, 1000)
-        _check_int("train.num_mini_batches", self.num_mini_batches, 1, 100000)
+        check_int("train.num_learning_epochs", self.num_learning_epochs, 1, 1000)
+        check_int("train.num_mini_batches", self.num_mini_batches, 1, 100000)
         _check_value("train.desired_kl", self.desired_kl, 0.0, 10.0, lo_open=True)
         _check_value("train.init_noise_std", self.init_noise_std, 0.0, 100.0, lo_open=True)
         if self.schedule not in ("adaptive", "fixed"):
@@ -275,10 +275,10 @@ class TrainConfig:
             if len(dims) < 1:
                 raise ValueError(f"train.{nm} needs at least one layer width, got {dims!r}")
             for i, d in enumerate(dims):
-                _check_int(f"train.{nm}[{i}]", d, 1, 65536)
+                check_int(f"train.{nm}[{i}]", d, 1, 65536)
         for i, p in enumerate(self.cat_p_max):
             _check_value(f"train.cat_p_max[{i}]", p, 0.0, 1.0)
-        _check_int("train.save_interval", self.save_interval, 1, 10**9)
+        check_int("train.save_interval", self.save_interval, 1, 10**9)
         check_seed(self.seed, "train.")
         _check_bool_fields(self, "train.")
         return self

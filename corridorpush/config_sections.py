@@ -44,7 +44,7 @@ def _check_value(name: str, v: float, lo: float = -math.inf, hi: float = math.in
         raise ValueError(f"{name} = {shown} is outside the allowed range {br}{lo}, {hi}]")
 
 
-def _check_int(name: str, v, lo: int, hi: int) -> int:
+def check_int(name: str, v, lo: int, hi: int) -> int:
     """``v`` as an int in [lo, hi]; a fraction (4.5), a bool or a string is refused, not cast."""
     if isinstance(v, bool) or not isinstance(v, numbers.Integral):
         raise ValueError(f"{name} must be an integer in [{lo}, {hi}], got {v!r}")
@@ -101,7 +101,7 @@ class ObservationConfig:
     """Observations are clipped to +-clip after scaling (legged_gym convention)."""
 
     def validate(self):
-        _check_int("obs.history_length", self.history_length, 1, 100)
+        check_int("obs.history_length", self.history_length, 1, 100)
         if self.corridor_order not in ("push", "given"):
             raise ValueError(f"obs.corridor_order = {self.corridor_order!r} is not allowed; "
                              "allowed: 'push', 'given'")

@@ -35,8 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import SimConfig, preset
-from ..config_sections import _check_int
+from ..config import SimConfig, check_int, preset
 from . import harness, metrics
 from .planner import Plan, PlannerConfig, check_corridors, footprint_radius, plan_corridors
 
@@ -234,7 +233,7 @@ class MissionResult:
 
 def check_repeats(repeats) -> int:
     """Envs per mission as an int in [1, 4096], else a ValueError naming ``repeats``."""
-    return _check_int("repeats", repeats, 1, 4096)
+    return check_int("repeats", repeats, 1, 4096)
 
 
 def run_mission(m: Mission, policy, cfg: SimConfig | None = None, device="cpu", seed: int = 0,

@@ -27,8 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import check_seed
-from ..config_sections import _check_int
+from ..config import check_int, check_seed
 from .planner import frame_extents, frame_rectangle, points_inside, rect_from_extents, unit
 
 LEVEL_INSIDE_FRACTION = {1: 0.95, 2: 0.10}
@@ -132,7 +131,7 @@ def _one_trial(rng: np.random.Generator, size: float, inside: bool, box_distance
 def check_trials(trials: int) -> int:
     """Trials per (size, level) cell as an int, or a ValueError naming ``trials`` and its range.
     A fraction (1.5) or a bool is refused, not truncated."""
-    return _check_int("trials", trials, 1, 100000)
+    return check_int("trials", trials, 1, 100000)
 
 
 def make_trials(sizes=PAPER_SIZES, levels=(1, 2), trials: int = 216, seed: int = 0, *,

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -202,8 +203,6 @@ def progress_printer(label: str = "", stream=None):
     """``progress(t, total)`` for long rollouts, on stderr: on a terminal one line rewritten in
     place; in a log (not a terminal) a line at each tenth of the way, so that logs stay short.
     ``progress.finish()`` ends a terminal line left open by a rollout that stopped early."""
-    import sys
-
     stream = stream if stream is not None else sys.stderr
     tty = hasattr(stream, "isatty") and stream.isatty()
     head = f"  {label}: " if label else "  "

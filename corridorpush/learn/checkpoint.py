@@ -69,11 +69,19 @@ def resolve_checkpoint(path: str | Path) -> Path:
     return p
 
 
+def _is_torchscript(p: Path) -> bool:
+    """A TorchScript archive (a zip with a ``code/`` folder), not a ``torch.save`` checkpoint."""
+    if not zipfile.is_zipfile(p):
+        return False
+    with zipfile.ZipFile(p) as z:
+        return any("/code/" in n for n in z.namelist())
+
+
 def read_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict:
     """Load and check a checkpoint. FileNotFoundError if missing; ValueError if it is corrupt,
     truncated, or not a corridorpush learner checkpoint."""
     p = resolve_checkpoint(path)
-    if zipfile.is_zipfile(p) and any("/code/" in n for n in zipfile.ZipFile(p).namelist()):
+    if _is_torchscript(p):
         raise ValueError(f"checkpoint {p} is a TorchScript file, not a learner checkpoint; an "
                          "export (its folder, or a policy.pt with its policy.json beside it) is "
                          "evaluated and played as deployed")
