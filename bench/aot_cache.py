@@ -92,7 +92,8 @@ def pack(cache: Path, dest: Path, part_bytes: int = 15 * 2**20) -> list[Path]:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p = argparse.ArgumentParser(description=__doc__, allow_abbrev=False,
+                                formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--arch", type=int, default=90, help="CUDA compute capability (H100/H200: 90)")
     p.add_argument("--format", choices=("cubin", "ptx"), default="cubin")
     p.add_argument("--envs", type=int, default=2, help="envs of the CPU exercise")

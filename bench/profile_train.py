@@ -59,7 +59,7 @@ def build(args):
     bad = [s for s in args.set if not s.startswith(("sim.", "train."))]
     if bad:
         raise ValueError(f"--set {bad[0]!r}: keys start with sim. or train.")
-    parser = argparse.ArgumentParser()
+    parser = argparse.ArgumentParser(allow_abbrev=False)
     add_train_parser(parser.add_subparsers(dest="command", required=True))
     argv = ["train", "--task", "push", "--preset", args.preset, "--num-envs", str(args.envs)]
     argv += ["--resume", args.checkpoint] if args.checkpoint else []
@@ -107,7 +107,7 @@ def profile_iteration(runner) -> dict:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(allow_abbrev=False, description=__doc__.split("\n\n")[0])
     p.add_argument("--device", default="cuda:0")
     p.add_argument("--envs", type=int, default=4096)
     p.add_argument("--iterations", type=int, default=3)

@@ -30,7 +30,8 @@ VARIANTS = {"paper": {}, "goal": {"goal_bearing": None}, "axis": {"corridor_axis
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p = argparse.ArgumentParser(description=__doc__, allow_abbrev=False,
+                                formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--checkpoint", default=None, help="model_*.pt or run folder (default: the "
                    "shipped policy)")
     p.add_argument("--size", type=float, default=0.4)

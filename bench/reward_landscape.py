@@ -107,7 +107,8 @@ def markdown(res: dict) -> str:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p = argparse.ArgumentParser(description=__doc__, allow_abbrev=False,
+                                formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--goal-angle", type=float, default=180.0,
                    help="box->goal direction against robot->box [deg, 0-180] (default 180)")
     p.add_argument("--goal-distance", type=float, default=2.0, help="box->goal [m] (default 2)")

@@ -46,7 +46,8 @@ def snapshot_files(specs: list[str], tmp: Path) -> list[Path]:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p = argparse.ArgumentParser(description=__doc__, allow_abbrev=False,
+                                formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--snapshots", nargs="+", required=True,
                    help="checkpoint files, run folders or <run>_snapshots.tgz")
     p.add_argument("--trials", type=int, default=36, help="trials per Table XI cell")

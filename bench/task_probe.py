@@ -48,7 +48,8 @@ def probe(policy, cfg, envs: int, seed: int, episode_s: float | None) -> dict:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p = argparse.ArgumentParser(description=__doc__, allow_abbrev=False,
+                                formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--checkpoint", default=None, help="model_*.pt (default: the shipped policy)")
     p.add_argument("--envs", type=int, default=32)
     p.add_argument("--corner-fraction", type=float, nargs="+", default=[0.0, 1.0])

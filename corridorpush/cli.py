@@ -14,7 +14,8 @@ def _add_bench_parser(sub) -> argparse.ArgumentParser:
     # listed for --help only: ``bench`` hands everything after it to bench/env_steps.py (see
     # _parse); argparse's REMAINDER drops options that come first ("--device ...")
     p = sub.add_parser("bench", help="env-steps/s of the full step vs bare physics "
-                                     "(bench/env_steps.py; its options follow)", add_help=False)
+                                     "(bench/env_steps.py; its options follow)", add_help=False,
+                       allow_abbrev=False)
     p.add_argument("rest", nargs=argparse.REMAINDER)
     return p
 
@@ -55,6 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
     from .learn.cli import add_train_parser, run_train
 
     parser = argparse.ArgumentParser(
+        allow_abbrev=False,
         prog="corridorpush",
         description="Go2 box pushing inside safe corridors: train, evaluate (Table XI), play "
                     "missions, export policies, sim-to-sim in MuJoCo, benchmark.")

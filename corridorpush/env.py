@@ -88,3 +88,21 @@ def quiet_warp() -> None:
     import warp as wp
 
     wp.config.log_level = wp.LOG_WARNING
+
+
+def host_arrays(tensors: dict[str, torch.Tensor], copy: bool | None = True) -> dict:
+    """NumPy arrays of ``tensors`` (all on one device), with NumPy's meaning of ``copy``:
+
+    * ``True``: host copies, a snapshot that later steps leave alone;
+    * ``None``: views where the tensors live on the CPU (they change as the tensors do), host
+      copies of CUDA tensors;
+    * ``False``: views, or a ValueError where there are none (CUDA tensors).
+    """
+    if not (copy is None or isinstance(copy, bool)):   # 0 and 1.0 compare equal to bools
+        raise ValueError(f"copy={copy!r}: allowed values True, False, None")
+    on_cuda = [k for k, t in tensors.items() if t.device.type != "cpu"]
+    if copy is False and on_cuda:
+        raise ValueError(f"copy=False: {on_cuda[0]} is on {tensors[on_cuda[0]].device}, whose "
+                         f"memory has no host view; use copy=True or copy=None (host copies)")
+    out = {k: t.detach().cpu().numpy() for k, t in tensors.items()}
+    return {k: a.copy() for k, a in out.items()} if copy else out

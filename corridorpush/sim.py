@@ -27,7 +27,7 @@ import newton
 from . import scene as _scene
 from .config import (ACTOR_FRAME_DIM, COST_NAMES, CRITIC_PRIV_DIM, REWARD_NAMES, SimConfig,
                      check_seed)
-from .env import Observation, StepResult, resolve_device
+from .env import Observation, StepResult, host_arrays, resolve_device
 from .kernels import actuation, gather, resets
 from .kernels import stats as _stats
 from .state import SimArrays, TorchState, allocate_sim_arrays, warp_fields
@@ -307,17 +307,17 @@ class Sim:
         self._torch_waits_warp()
         return self._result.obs
 
-    def numpy(self) -> dict[str, np.ndarray]:
-        """Host copies of the state, task views and last result (for notebooks and plots)."""
+    def numpy(self, copy: bool | None = True) -> dict[str, np.ndarray]:
+        """The state, task views and last result as NumPy arrays (for notebooks and plots):
+        ``copy=True`` host copies (a snapshot), ``None`` views of the Sim's own buffers on the
+        CPU (every step rewrites them) and copies on CUDA, ``False`` views or an error
+        (:func:`corridorpush.env.host_arrays`)."""
         wp.synchronize_device(self.wp_device)
-        out = {k: v.detach().cpu().numpy().copy() for k, v in self.state._views.items()}
-        out.update({k: v.detach().cpu().numpy().copy() for k, v in self.task_view.items()})
         r = self._result
-        for k in ("reward", "cost", "done", "time_out"):
-            out[k] = getattr(r, k).detach().cpu().numpy().copy()
-        out["actor_obs"] = r.obs.actor.detach().cpu().numpy().copy()
-        out["critic_obs"] = r.obs.critic.detach().cpu().numpy().copy()
-        return out
+        tensors = {**self.state._views, **self.task_view, "actor_obs": r.obs.actor,
+                   "critic_obs": r.obs.critic}
+        tensors.update({k: getattr(r, k) for k in ("reward", "cost", "done", "time_out")})
+        return host_arrays(tensors, copy)
 
     def state_dict(self) -> dict[str, Any]:
         """Everything a resumed run needs to continue exactly: curriculum, step count, and the

@@ -86,3 +86,36 @@ def test_documented_command_lines_name_options_that_exist():
                                            capture_output=True, text=True, timeout=120).stdout
         for flag in (w for w in words if w.startswith("--")):
             assert re.search(re.escape(flag) + r"\b", helps[script]), (script, flag)
+
+
+def test_no_command_takes_an_abbreviated_option(capsys):
+    """``--trial 3`` is not ``--trials 3``: argparse's prefix matching is off in every command
+    (an abbreviation that works today breaks, or changes meaning, once an option is added)."""
+    import argparse
+
+    import pytest
+
+    from corridorpush import cli
+
+    sub = next(a for a in cli.build_parser()._actions
+               if isinstance(a, argparse._SubParsersAction))
+    checked = 0
+    for name, cmd in sub.choices.items():
+        if name == "bench":        # hands its words to bench/env_steps.py: checked below
+            continue
+        for action in cmd._actions:                 # nothing required: only the prefix matters
+            action.required = action.required and not action.option_strings
+        for group in cmd._mutually_exclusive_groups:
+            group.required = False
+        longs = [o for a in cmd._actions for o in a.option_strings if o.startswith("--")]
+        for opt in longs:
+            short = opt[:-1]
+            if len(short) < 4 or any(o != opt and o.startswith(short) for o in longs):
+                continue
+            _, extras = cmd.parse_known_args([short, "1"] + (["run"] if name == "curve" else []))
+            assert short in extras, (name, opt)     # left unparsed, not taken for ``opt``
+            checked += 1
+    assert checked >= 40, checked
+    with pytest.raises(SystemExit):
+        cli.main(["bench", "--repeat", "1", "--steps", "0"])
+    assert "unrecognized arguments: --repeat 1" in capsys.readouterr().err

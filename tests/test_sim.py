@@ -106,6 +106,31 @@ def test_results_are_views_reused_every_step():
     assert int(out2.info["curriculum_level"][0]) == last
 
 
+
+def test_numpy_gives_snapshots_or_views_as_asked():
+    from corridorpush.env import host_arrays
+
+    sim = make()
+    sim.reset()
+    snap, view, strict = sim.numpy(), sim.numpy(copy=None), sim.numpy(copy=False)
+    assert set(snap) == set(view) >= {"base_pos", "joint_pos", "box_pos", "reward", "actor_obs"}
+    for k in ("base_pos", "joint_pos", "actor_obs", "reward"):
+        assert not np.shares_memory(snap[k], view[k])
+        assert view[k].ctypes.data == strict[k].ctypes.data
+    assert view["base_pos"].ctypes.data == sim.arrays.base_pos.ptr      # the Sim's own buffer
+    before = snap["joint_pos"].copy()
+    for _ in range(3):
+        sim.step(torch.full((N, 12), 0.5))
+    np.testing.assert_array_equal(snap["joint_pos"], before)             # a snapshot stays
+    np.testing.assert_array_equal(view["joint_pos"], sim.state.joint_pos.numpy())
+    assert not np.allclose(view["joint_pos"], before)                    # a view moved on
+    for bad in (0, "yes", 1.0):
+        with pytest.raises(ValueError, match="copy=.*allowed values True, False, None"):
+            sim.numpy(copy=bad)
+    off_host = {"base_pos": torch.empty(2, 3, device="meta")}           # no host view, as CUDA
+    with pytest.raises(ValueError, match="copy=False: base_pos is on meta"):
+        host_arrays(off_host, copy=False)
+
 def _place_behind_box(sim, gap=0.55):
     """Robot at the origin facing +x, box ahead at ``gap`` + half its size, goal beyond."""
     half = 0.5 * sim.scene.params.box_size[:, 0]

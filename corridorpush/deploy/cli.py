@@ -21,7 +21,8 @@ def add_export_parser(subparsers) -> argparse.ArgumentParser:
         "export", help="export a trained actor (normaliser folded in) as TorchScript + ONNX + "
                        "a JSON contract",
         description="Write policy.pt, policy.onnx and policy.json (the deployment contract) for a "
-                    "checkpoint, or for a random-weight actor with --random (smoke tests).")
+                    "checkpoint, or for a random-weight actor with --random (smoke tests).",
+        allow_abbrev=False)
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--checkpoint", type=Path,
                      help="model_*.pt checkpoint, or a run folder (its model_latest.pt)")
@@ -81,7 +82,8 @@ def add_sim2sim_parser(subparsers) -> argparse.ArgumentParser:
         "sim2sim", help="run an exported policy on a mission in MuJoCo C (CPU)",
         description="Runs the exported policy through the deployment observation builder on "
                     "robots/go2.xml + box + obstacles in MuJoCo C at 50 Hz with the Sim's PD law; "
-                    "reports success, first arrival time and corridor violations.")
+                    "reports success, first arrival time and corridor violations.",
+        allow_abbrev=False)
     p.add_argument("--policy", type=Path, required=True,
                    help="export folder, policy.json, policy.onnx or policy.pt")
     p.add_argument("--mission", required=True, nargs="+",

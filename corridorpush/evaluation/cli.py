@@ -44,7 +44,7 @@ def _policy_args(p: argparse.ArgumentParser) -> None:
 
 def add_evaluate_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("evaluate", help="Table XI evaluation (section IV-A.2)",
-                              description=__doc__)
+                              description=__doc__, allow_abbrev=False)
     _policy_args(p)
     p.add_argument("--trials", type=int, default=216, help="trials per (size, level) cell")
     p.add_argument("--sizes", nargs="+", type=float, default=[0.3, 0.4, 0.5],
@@ -61,7 +61,7 @@ def add_evaluate_parser(subparsers) -> argparse.ArgumentParser:
 
 def add_play_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("play", help="run missions (obstacle maps, planned corridors)",
-                              description=__doc__)
+                              description=__doc__, allow_abbrev=False)
     _policy_args(p)
     p.add_argument("--mission", nargs="+", required=True,
                    help="mission file(s) or packaged mission name(s); 'all' = every packaged one")
@@ -200,7 +200,7 @@ def run_play(args) -> dict:
 
 def add_curve_parser(sub) -> argparse.ArgumentParser:
     p = sub.add_parser("curve", help="plot success and arrival vs training minutes from a run's "
-                                     "progress.csv")
+                                     "progress.csv", allow_abbrev=False)
     p.add_argument("run", help="run folder (its progress.csv) or a progress.csv file")
     p.add_argument("--out", default=None, help="PNG path (default: <run>/learning_curve.png)")
     p.add_argument("--window", type=int, default=20, help="iterations per moving mean")

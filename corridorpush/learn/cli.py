@@ -39,7 +39,7 @@ TASKS = ("push", "toy")
 def add_train_parser(subparsers) -> argparse.ArgumentParser:
     """Add the ``train`` sub-command to an ``argparse`` sub-parser collection."""
     p = subparsers.add_parser(
-        "train", help="train a policy with constrained PPO (NP3O / CaT)",
+        "train", allow_abbrev=False, help="train a policy with constrained PPO (NP3O / CaT)",
         description="Train the box-pushing policy (or the toy task) with PPO + NP3O / "
                     "Constraints-as-Terminations. Writes config.json, model_<it>.pt, "
                     "model_latest.pt, progress.csv and TensorBoard events to the run folder.",
@@ -210,7 +210,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] != "train":
         argv = ["train", *argv]
-    parser = argparse.ArgumentParser(prog="corridorpush")
+    parser = argparse.ArgumentParser(allow_abbrev=False, prog="corridorpush")
     add_train_parser(parser.add_subparsers(dest="command", required=True))
     args = parser.parse_args(argv)
     return args.func(args)
