@@ -20,15 +20,15 @@ share). Each timing is repeated ``--repeats`` times; the table reports the media
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import os
 import statistics
 import sys
 import time
 
 import torch
 import warp as wp
+
+from corridorpush.evaluation.report import write_result_files
 
 
 def sanity(sim, steps: int = 50) -> dict:
@@ -249,12 +249,7 @@ def main(argv=None) -> int:
         lines.append(f"| {r['variant']} | {r['envs']} | {rng(r['full_all'])} | {rng(r['full_zero_all'])} | "
                      f"{rng(r['physics_all'])} | {100 * r['overhead']:.1f} % | {r['steps']} |")
     print("\n".join(lines))
-    if args.out:
-        os.makedirs(args.out, exist_ok=True)
-        with open(os.path.join(args.out, "env_steps.json"), "w") as f:
-            json.dump({"device": name, "terrain": args.terrain, "rows": rows}, f, indent=1)
-        with open(os.path.join(args.out, "env_steps.md"), "w") as f:
-            f.write("\n".join(lines) + "\n")
+    write_result_files(args.out, "env_steps", {"device": name, "terrain": args.terrain, "rows": rows}, lines)
     return 1 if failed else 0
 
 

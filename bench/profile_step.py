@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import collections
-import json
 import os
 import re
 import sys
@@ -30,6 +29,7 @@ import warp as wp
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from env_steps import parse_variants, sanity  # noqa: E402  (the bench's settle-and-check)
+from corridorpush.evaluation.report import write_result_files  # noqa: E402
 
 _HASH = re.compile(r"_[0-9a-f]{6,}$")
 
@@ -144,12 +144,7 @@ def main(argv=None) -> int:
         print("\n".join(block), flush=True)
         lines += block
         del sim
-    if args.out:
-        os.makedirs(args.out, exist_ok=True)
-        with open(os.path.join(args.out, "profile.json"), "w") as f:
-            json.dump({"device": dev.name if dev.is_cuda else "cpu", "runs": runs}, f, indent=1)
-        with open(os.path.join(args.out, "profile.md"), "w") as f:
-            f.write("\n".join(lines) + "\n")
+    write_result_files(args.out, "profile", {"device": dev.name if dev.is_cuda else "cpu", "runs": runs}, lines)
     return 0
 
 

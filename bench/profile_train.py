@@ -28,7 +28,6 @@ CUDA rows then).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -37,6 +36,7 @@ import torch
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from env_steps import sanity  # noqa: E402  (the bench's settle-and-check)
+from corridorpush.evaluation.report import write_result_files  # noqa: E402
 
 SYNC_CALLS = ("cudaStreamSynchronize", "cudaDeviceSynchronize", "cudaEventSynchronize",
               "cudaMemcpy", "cudaMemcpyAsync")
@@ -165,12 +165,7 @@ def main(argv=None) -> int:
     lines += [f"| `{o['op']}` | {o['calls']} | {o['self_cpu_ms']:.1f} |" for o in prof["top_ops"]]
     text = "\n".join(lines)
     print(text, flush=True)
-    if args.out:
-        os.makedirs(args.out, exist_ok=True)
-        with open(os.path.join(args.out, "profile_train.json"), "w") as f:
-            json.dump(res, f, indent=1)
-        with open(os.path.join(args.out, "profile_train.md"), "w") as f:
-            f.write(text + "\n")
+    write_result_files(args.out, "profile_train", res, text)
     return 0
 
 

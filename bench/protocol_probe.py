@@ -22,8 +22,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
+
+from corridorpush.evaluation.report import write_result_files
 
 VARIANTS = {"paper": {}, "goal": {"goal_bearing": None}, "axis": {"corridor_axis": "push"},
             "goal+axis": {"goal_bearing": None, "corridor_axis": "push"}}
@@ -78,12 +79,7 @@ def main(argv=None) -> int:
               f"{fmt(r['time_mean'])} | {r['violation_time_mean']:.2f} | {fmt(r['fall_rate'])} |"
               for r in rows]
     print("\n".join(lines))
-    if args.out:
-        os.makedirs(args.out, exist_ok=True)
-        with open(os.path.join(args.out, "probe.json"), "w") as f:
-            json.dump(rows, f, indent=1)
-        with open(os.path.join(args.out, "probe.md"), "w") as f:
-            f.write("\n".join(lines) + "\n")
+    write_result_files(args.out, "probe", rows, lines)
     return 0
 
 

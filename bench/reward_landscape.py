@@ -18,12 +18,13 @@ where a policy that stops is paid most.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import sys
 
 import numpy as np
+
+from corridorpush.evaluation.report import write_result_files
 
 
 def arc_positions(box: np.ndarray, goal_dir: float, radius: float, box_distance: float,
@@ -125,12 +126,7 @@ def main(argv=None) -> int:
                     args.angles, args.device)
     md = markdown(res)
     print(md)
-    if args.out:
-        os.makedirs(args.out, exist_ok=True)
-        with open(os.path.join(args.out, "landscape.json"), "w") as f:
-            json.dump(res, f, indent=1)
-        with open(os.path.join(args.out, "landscape.md"), "w") as f:
-            f.write(md + "\n")
+    write_result_files(args.out, "landscape", res, md)
     return 0
 
 

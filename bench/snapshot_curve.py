@@ -16,11 +16,12 @@ Runs on CPU or GPU (``--device``).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import tarfile
 import tempfile
 from pathlib import Path
+
+from corridorpush.evaluation.report import write_result_files
 
 
 def snapshot_files(specs: list[str], tmp: Path) -> list[Path]:
@@ -94,7 +95,6 @@ def main(argv=None) -> int:
     rows.sort(key=lambda r: r["iteration"])
     meta = {"trials_per_cell": args.trials, "sizes": args.sizes, "levels": args.levels,
             "seed": args.seed, "device": args.device}
-    (out / "curve.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
     lines = [f"Table XI cells {args.sizes} x levels {args.levels}, {args.trials} trials a cell, "
              f"seed {args.seed}, device {args.device}\n",
              "| iteration | training [min] | success [%] | " +
@@ -105,7 +105,7 @@ def main(argv=None) -> int:
         lines.append(f"| {r['iteration']} | {r['minutes']:.1f} | {r['success_rate']:.1f} | " +
                      " | ".join(f"{r[f'success_level{lv}']:.1f}" for lv in args.levels) +
                      f" | {r['arrival_rate']:.1f} | {r['fall_rate']:.1f} |")
-    (out / "curve.md").write_text("\n".join(lines) + "\n")
+    write_result_files(out, "curve", {"meta": meta, "rows": rows}, lines)
     print("\n".join(lines))
     import matplotlib
     matplotlib.use("Agg")

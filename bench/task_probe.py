@@ -15,8 +15,9 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
 import sys
+
+from corridorpush.evaluation.report import write_result_files
 
 
 def probe(policy, cfg, envs: int, seed: int, episode_s: float | None) -> dict:
@@ -87,10 +88,7 @@ def main(argv=None) -> int:
         rows.append({"corner_fraction": frac, **probe(policy, cfg, args.envs, args.seed,
                                                       args.episode_s)})
         print(json.dumps(rows[-1]), flush=True)
-    if args.out:
-        os.makedirs(args.out, exist_ok=True)
-        with open(os.path.join(args.out, "task_probe.json"), "w") as f:
-            json.dump({"checkpoint": ck, "seed": args.seed, "rows": rows}, f, indent=1)
+    write_result_files(args.out, "task_probe", {"checkpoint": ck, "seed": args.seed, "rows": rows})
     return 0
 
 

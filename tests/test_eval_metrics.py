@@ -212,3 +212,20 @@ def test_progress_printer_terminal_and_log():
     assert term.text == "\r  step 50/120\r  step 100/120\n"
     p(120, 120)
     assert term.text.endswith("\r  step 120/120\n")
+
+
+def test_write_result_files_json_ready_and_markdown(tmp_path):
+    import json
+    import math
+
+    from corridorpush.evaluation.report import write_result_files
+
+    data = {"rows": [{"envs": np.int64(4), "full": np.float32(2.5), "spread": float("nan"),
+                      "ms": np.array([1.0, math.inf])}], "device": "cpu"}
+    paths = write_result_files(tmp_path / "new" / "dir", "bench", data, ["| a |", "|---|"])
+    assert json.loads(paths["json"].read_text()) == {           # strict JSON: no NaN tokens
+        "rows": [{"envs": 4, "full": 2.5, "spread": None, "ms": [1.0, None]}], "device": "cpu"}
+    assert paths["md"].read_text() == "| a |\n|---|\n"
+    only = write_result_files(tmp_path, "x", [1, 2])              # no markdown: JSON only
+    assert set(only) == {"json"} and not (tmp_path / "x.md").exists()
+    assert write_result_files(None, "x", {"a": 1}) == {}           # no --out: nothing written

@@ -175,6 +175,23 @@ def results_json(models: dict, extra_meta: dict | None = None) -> dict:
                            for name, r in models.items()}})
 
 
+def write_result_files(out_dir: str | Path | None, stem: str, data,
+                       markdown: str | list[str] | None = None) -> dict[str, Path]:
+    """``<stem>.json`` (``data`` made JSON-ready: NumPy values as Python ones, NaN and inf as
+    null) and, given ``markdown`` (text or lines), ``<stem>.md`` under ``out_dir``, made if
+    missing; nothing without ``out_dir``. Returns the paths written (the benchmarks' --out)."""
+    if out_dir is None:
+        return {}
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {"json": out / f"{stem}.json"}
+    paths["json"].write_text(json.dumps(_py(data), indent=1) + "\n")
+    if markdown is not None:
+        text = markdown if isinstance(markdown, str) else "\n".join(markdown)
+        paths["md"] = out / f"{stem}.md"
+        paths["md"].write_text(text.rstrip("\n") + "\n")
+    return paths
+
 def write_reports(out_dir: str | Path, models: dict, compare_paper: bool = False,
                   extra_meta: dict | None = None) -> dict[str, Path]:
     """Write ``table.md`` (Table XI, then the goal-angle breakdown) and ``results.json`` under
@@ -183,8 +200,8 @@ def write_reports(out_dir: str | Path, models: dict, compare_paper: bool = False
     out.mkdir(parents=True, exist_ok=True)
     table = markdown_table({k: r.cells for k, r in models.items()}, compare_paper)
     (out / "table.md").write_text(table + "\n" + angle_table(models))
-    (out / "results.json").write_text(json.dumps(results_json(models, extra_meta), indent=1))
-    return {"table": out / "table.md", "json": out / "results.json"}
+    written = write_result_files(out, "results", results_json(models, extra_meta))
+    return {"table": out / "table.md", "json": written["json"]}
 
 
 def mission_table(rows: list[tuple[str, str, dict]]) -> str:
