@@ -104,5 +104,8 @@ def host_arrays(tensors: dict[str, torch.Tensor], copy: bool | None = True) -> d
     if copy is False and on_cuda:
         raise ValueError(f"copy=False: {on_cuda[0]} is on {tensors[on_cuda[0]].device}, whose "
                          f"memory has no host view; use copy=True or copy=None (host copies)")
-    out = {k: t.detach().cpu().numpy() for k, t in tensors.items()}
-    return {k: a.copy() for k, a in out.items()} if copy else out
+    out = {}
+    for k, t in tensors.items():
+        a = t.detach().cpu().numpy()        # of a CUDA tensor, already a host copy
+        out[k] = a.copy() if copy and t.device.type == "cpu" else a
+    return out
