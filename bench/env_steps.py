@@ -249,7 +249,8 @@ def main(argv=None) -> int:
         lines.append(f"| {r['variant']} | {r['envs']} | {rng(r['full_all'])} | {rng(r['full_zero_all'])} | "
                      f"{rng(r['physics_all'])} | {100 * r['overhead']:.1f} % | {r['steps']} |")
     print("\n".join(lines))
-    write_result_files(args.out, "env_steps", {"device": name, "terrain": args.terrain, "rows": rows}, lines)
+    write_result_files(args.out, "env_steps",
+                       {"device": name, "terrain": args.terrain, "rows": rows}, lines)
     return 1 if failed else 0
 
 

@@ -144,7 +144,8 @@ def main(argv=None) -> int:
         print("\n".join(block), flush=True)
         lines += block
         del sim
-    write_result_files(args.out, "profile", {"device": dev.name if dev.is_cuda else "cpu", "runs": runs}, lines)
+    write_result_files(args.out, "profile",
+                       {"device": dev.name if dev.is_cuda else "cpu", "runs": runs}, lines)
     return 0
 
 

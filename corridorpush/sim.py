@@ -314,10 +314,9 @@ class Sim:
         (:func:`corridorpush.env.host_arrays`)."""
         wp.synchronize_device(self.wp_device)
         r = self._result
-        tensors = {**self.state._views, **self.task_view, "actor_obs": r.obs.actor,
-                   "critic_obs": r.obs.critic}
-        tensors.update({k: getattr(r, k) for k in ("reward", "cost", "done", "time_out")})
-        return host_arrays(tensors, copy)
+        return host_arrays({**self.state._views, **self.task_view, "reward": r.reward,
+                            "cost": r.cost, "done": r.done, "time_out": r.time_out,
+                            "actor_obs": r.obs.actor, "critic_obs": r.obs.critic}, copy)
 
     def state_dict(self) -> dict[str, Any]:
         """Everything a resumed run needs to continue exactly: curriculum, step count, and the

@@ -115,8 +115,8 @@ def exported_policy(path: str | Path) -> Policy:
     """An exported policy file run through its own runtime (``deploy.load_exported``: ONNX
     Runtime for a .onnx path or a folder when onnxruntime is installed, else TorchScript), on
     the CPU whatever the Sim's device: each step copies the observations to the host and the
-    actions back to the observations' device, one host sync a step. Evaluating the export beside its checkpoint shows that what ships acts like what
-    trained."""
+    actions back to the observations' device, one host sync a step. Evaluating the export
+    beside its checkpoint shows that what ships acts like what trained."""
     from ..deploy.export import load_exported
 
     exp = load_exported(path)

@@ -192,6 +192,7 @@ def write_result_files(out_dir: str | Path | None, stem: str, data,
         paths["md"].write_text(text.rstrip("\n") + "\n")
     return paths
 
+
 def write_reports(out_dir: str | Path, models: dict, compare_paper: bool = False,
                   extra_meta: dict | None = None) -> dict[str, Path]:
     """Write ``table.md`` (Table XI, then the goal-angle breakdown) and ``results.json`` under
@@ -223,24 +224,26 @@ def progress_printer(label: str = "", stream=None):
     stream = stream if stream is not None else sys.stderr
     tty = hasattr(stream, "isatty") and stream.isatty()
     head = f"  {label}: " if label else "  "
-    shown, open_line = [-1], [False]
+    shown, open_line = -1, False
 
     def progress(t: int, total: int) -> None:
+        nonlocal shown, open_line
         if tty:
             print(f"\r{head}step {t}/{total}", end="", file=stream, flush=True)
-            open_line[0] = True
+            open_line = True
             if t >= total:
                 finish()
             return
         tenth = (10 * t) // max(1, total)
-        if tenth > shown[0] and (tenth > 0 or t >= total):
-            shown[0] = tenth
+        if tenth > shown and (tenth > 0 or t >= total):
+            shown = tenth
             print(f"{head}step {t}/{total}", file=stream, flush=True)
 
     def finish() -> None:
-        if open_line[0]:
+        nonlocal open_line
+        if open_line:
             print(file=stream, flush=True)
-            open_line[0] = False
+            open_line = False
 
     progress.finish = finish
     return progress
