@@ -44,8 +44,13 @@ def test_readme_python_block_runs_and_its_comments_hold():
 
     sim, obs = ns["sim"], ns["obs"]     # the shipped policy after its 500 steps
     assert obs.actor.shape == (16, 690) and torch.isfinite(obs.actor).all()
+    # no env ended in the 500 steps (a fall, a base contact or a divergence resets it, which
+    # restarts its step count), and every base stands above the fall height. The policy walks
+    # crouched, 0.18-0.25 m above the terrain under the base, so a tighter height bar measures
+    # the CPU's rounding, not a fall: 0.2 m held on one machine and not on another.
+    np.testing.assert_array_equal(sim.arrays.episode_step.numpy(), 500)
     height = (sim.state.base_pos[:, 2] - sim.state.terrain_height)
-    assert (height > 0.2).float().mean() >= 0.9, height
+    assert (height > sim.cfg.fall_height + 0.02).all(), height
 
 
 _COMMANDS = ("corridorpush ", "python bench/", "python3 bench/")
