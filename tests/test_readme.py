@@ -48,7 +48,7 @@ def test_readme_python_block_runs_and_its_comments_hold():
     # restarts its step count), and every base stands above the fall height. The policy walks
     # crouched, 0.18-0.25 m above the terrain under the base, so a tighter height bar measures
     # the CPU's rounding, not a fall: 0.2 m held on one machine and not on another.
-    np.testing.assert_array_equal(sim.arrays.episode_step.numpy(), 500)
+    np.testing.assert_array_equal(sim.state.episode_step.numpy(), 500)
     height = (sim.state.base_pos[:, 2] - sim.state.terrain_height)
     assert (height > sim.cfg.fall_height + 0.02).all(), height
 
