@@ -314,7 +314,7 @@ class Sim:
         (:func:`corridorpush.env.host_arrays`)."""
         wp.synchronize_device(self.wp_device)
         r = self._result
-        return host_arrays({**self.state._views, **self.task_view, "reward": r.reward,
+        return host_arrays({**self.state.as_dict(), **self.task_view, "reward": r.reward,
                             "cost": r.cost, "done": r.done, "time_out": r.time_out,
                             "actor_obs": r.obs.actor, "critic_obs": r.obs.critic}, copy)
 

@@ -106,6 +106,10 @@ class TorchState:
     def names(self) -> list[str]:
         return list(self._views)
 
+    def as_dict(self) -> dict[str, torch.Tensor]:
+        """Every view by name (a new dict of the same tensors: no copy of the data)."""
+        return dict(self._views)
+
 
 _VEC3 = ("base_pos", "base_lin_vel", "base_ang_vel", "box_pos", "box_lin_vel", "box_ang_vel",
          "box_com", "box_size")

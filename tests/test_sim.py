@@ -96,6 +96,9 @@ def test_results_are_views_reused_every_step():
     assert out2.reward.data_ptr() == t.reward.ptr
     assert out2.obs.actor.data_ptr() == t.actor_obs.ptr
     assert sim.state.base_pos.data_ptr() == sim.arrays.base_pos.ptr
+    views = sim.state.as_dict()
+    assert set(views) == set(sim.state.names()) and "foot_contact_force" in views
+    assert all(v.data_ptr() == getattr(sim.arrays, k).ptr for k, v in views.items())
     assert sim.state.joint_pos.shape == (N, 12) and sim.state.foot_contact_force.shape == (N, 4, 3)
     assert out2.obs.actor.shape == (N, 690) and out2.obs.critic.shape == (N, 138)
     assert out2.cost.shape == (N, len(cp.COST_NAMES))
@@ -182,7 +185,7 @@ def test_reset_restores_the_initial_state():
     sim = make()
     sim.reset()
     _place_behind_box(sim, gap=1.0)
-    init = {k: v.clone() for k, v in sim.state._views.items()}
+    init = {k: v.clone() for k, v in sim.state.as_dict().items()}
     actor0 = sim._result.obs.actor.clone()
     g = torch.Generator().manual_seed(0)
     for _ in range(40):
@@ -190,7 +193,7 @@ def test_reset_restores_the_initial_state():
     assert not torch.allclose(sim.state.joint_pos, init["joint_pos"], atol=1e-3)
     sim.reset_envs([1])
     for k in ("base_pos", "base_quat", "joint_pos", "box_pos", "box_quat"):
-        torch.testing.assert_close(sim.state._views[k][1], init[k][1], atol=1e-5, rtol=0)
+        torch.testing.assert_close(getattr(sim.state, k)[1], init[k][1], atol=1e-5, rtol=0)
     assert sim.state.base_lin_vel[1].abs().max() < 1e-6
     assert int(sim.state.episode_step[1]) == 0
     torch.testing.assert_close(sim._result.obs.actor[1], actor0[1], atol=1e-5, rtol=0)
