@@ -46,3 +46,30 @@ def test_torch_sees_each_steps_results_without_explicit_sync():
         assert torch.allclose(cur, torch.full_like(cur, 0.25 * a[0, 0].item()), atol=1e-6)
         last = cur
     assert last is not None
+
+
+_FIRST_CALLS = """
+import torch, warp as wp
+wp.config.log_level = 40
+import corridorpush as cp
+from corridorpush.config import RandomizationConfig, SimConfig
+cfg = SimConfig(); cfg.rand = RandomizationConfig.off()
+sim = cp.Sim(cfg, num_envs=2, device="cuda:0", seed=0)   # no torch CUDA work before this
+obs = sim.reset()
+out = sim.step(torch.zeros(2, 12, device=sim.device))
+print("base height", float(sim.state.base_pos[:, 2].min()))
+"""
+
+
+def test_stream_waits_have_a_cuda_context_on_a_fresh_thread():
+    """Warp's Stream.wait_stream has no context guard: called where no CUDA context is current
+    (a fresh process before torch has launched anything) it printed "Warp CUDA error 201:
+    invalid device context" and did not order the streams (H200, session 18). The Sim makes
+    every wait inside its device scope; a fresh process must run reset and step silently."""
+    import subprocess
+    import sys
+    r = subprocess.run([sys.executable, "-c", _FIRST_CALLS], capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "CUDA error" not in r.stdout + r.stderr, (r.stdout + r.stderr)[-2000:]
+    assert "base height" in r.stdout
