@@ -16,9 +16,14 @@ the device. So this script
    sources, no CPU objects) as ``DIR/warpcache.tar.xz.partNN`` (15 MiB parts), the form
    ``bench/gpu_train_eval.sh`` unpacks into ``WARP_CACHE_PATH``.
 
-A module the GPU builds differently (a launch with its own ``block_dim``, a kernel chosen by device
-type) is not covered and is compiled there as before; the script reports how many modules it
-built. ``--format`` must match what the GPU machine's Warp picks: ``cubin`` where the driver is
+A launch with its own ``block_dim`` (MuJoCo Warp's tiled Cholesky, line search and gradient
+kernels, Newton's narrow phase) makes a module variant per block size, named by it. The CPU
+runs them at block size 1, so the script records the block size each launch asks for and
+compiles those variants too; where the CPU asks for 1 because it is a CPU (Newton's narrow
+phase, MuJoCo Warp's sparse LD solve), it also compiles 128, their GPU size. A kernel chosen by
+device type is not covered and is compiled on the GPU as before; the script reports how many
+modules and variants it built (in session 18 the H200 still compiled 19 modules that the
+cache of default block sizes lacked, 88 s). ``--format`` must match what the GPU machine's Warp picks: ``cubin`` where the driver is
 older than Warp's CUDA toolkit (driver 580 = CUDA 13.0 against Warp 1.19's 13.4 here), else
 ``ptx`` (at ``--arch`` or lower).
 """
@@ -35,6 +40,45 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
+CPU_ONLY_BLOCK = {1: (128,)}   # a block size the CPU is handed -> the GPU's size for those launches
+
+
+class BlockDimRecorder:
+    """Records, per Warp module name, the ``block_dim`` its kernels were launched with (through
+    ``wp.launch`` and ``wp.launch_tiled``, as MuJoCo Warp and Newton call them) while active."""
+
+    def __init__(self):
+        self.block_dims: dict[str, set[int]] = {}
+
+    def __enter__(self):
+        import warp as wp
+        self._orig = wp.launch, wp.launch_tiled
+
+        def wrap(fn):
+            def launch(kernel, *args, **kwargs):
+                bd = kwargs.get("block_dim")
+                if bd is not None and int(bd) > 0:
+                    self.block_dims.setdefault(kernel.module.name, set()).add(int(bd))
+                return fn(kernel, *args, **kwargs)
+            return launch
+
+        wp.launch, wp.launch_tiled = wrap(self._orig[0]), wrap(self._orig[1])
+        return self
+
+    def __exit__(self, *exc):
+        import warp as wp
+        wp.launch, wp.launch_tiled = self._orig
+        return False
+
+    def gpu_variants(self, module) -> list[int]:
+        """The block sizes (other than the module's default) a GPU run launches this module with."""
+        out = set()
+        for bd in self.block_dims.get(module.name, ()):
+            out.update(CPU_ONLY_BLOCK.get(bd, (bd,)))
+        out.discard(module.options["block_dim"])
+        return sorted(out)
+
+
 def exercise(variants: list[str], envs: int) -> None:
     """Run the GPU command's code paths on the CPU, small, so that their modules exist."""
     sys.path.insert(0, str(ROOT / "bench"))
@@ -49,9 +93,11 @@ def exercise(variants: list[str], envs: int) -> None:
         raise RuntimeError(f"the training exercise failed with exit status {rc}")
 
 
-def compile_loaded(arch: int, use_ptx: bool, names=None) -> tuple[int, list[str]]:
+def compile_loaded(arch: int, use_ptx: bool, names=None,
+                   recorder: BlockDimRecorder | None = None) -> tuple[int, list[str]]:
     """AOT-compile every module that was loaded in this process (or those of ``names`` among
-    them). Returns (built, failures)."""
+    them), at its default block size and at each one ``recorder`` saw its launches ask for.
+    Returns (binaries built, failures)."""
     import warp as wp
     from warp._src.context import user_modules
     built, failed = 0, []
@@ -63,6 +109,12 @@ def compile_loaded(arch: int, use_ptx: bool, names=None) -> tuple[int, list[str]
         try:
             wp.compile_aot_module(module, arch=arch, use_ptx=use_ptx)
             built += 1
+            for bd in (recorder.gpu_variants(module) if recorder is not None else ()):
+                # Warp's own per-variant compile (Module.load does the same on the GPU): the
+                # binary lands under get_module_identifier(block_dim=bd), the name looked up there
+                module._compile(None, output_arch=arch, use_ptx=use_ptx,
+                                options=module.resolve_options(wp.config, block_dim=bd))
+                built += 1
         except Exception as exc:      # noqa: BLE001 - report and go on: the GPU compiles it
             failed.append(f"{name}: {type(exc).__name__}: {exc}"[:300])
     return built, failed
@@ -110,11 +162,12 @@ def main(argv=None) -> int:
     import warp as wp
     wp.init()
     t0 = time.perf_counter()
-    exercise(args.variant, args.envs)
+    with BlockDimRecorder() as rec:
+        exercise(args.variant, args.envs)
     t1 = time.perf_counter()
-    built, failed = compile_loaded(args.arch, args.format == "ptx")
+    built, failed = compile_loaded(args.arch, args.format == "ptx", recorder=rec)
     t2 = time.perf_counter()
-    print(f"exercise {t1 - t0:.0f} s; compiled {built} modules for sm_{args.arch} "
+    print(f"exercise {t1 - t0:.0f} s; compiled {built} module variants for sm_{args.arch} "
           f"({args.format}) in {t2 - t1:.0f} s; {len(failed)} failed")
     for line in failed:
         print("  failed:", line)

@@ -226,14 +226,32 @@ def test_aot_cache_builds_cuda_binaries_without_a_gpu(tmp_path, monkeypatch):
         i = wp.tid()
         a[i] = 2.0 * a[i]
 
+    @wp.kernel(module="unique")
+    def triple(a: wp.array(dtype=float)):
+        i = wp.tid()
+        a[i] = 3.0 * a[i]
+
     a = wp.ones(3, device="cpu")
-    wp.launch(double, 3, inputs=[a], device="cpu")
-    name = double.module.name
-    built, failed = aot.compile_loaded(90, use_ptx=False, names={name})
-    assert (built, failed) == (1, [])
+    with aot.BlockDimRecorder() as rec:
+        wp.launch(double, 3, inputs=[a], device="cpu")
+        wp.launch(triple, 3, inputs=[a], device="cpu", block_dim=64)   # the CPU runs it at 1
+        wp.launch(triple, 3, inputs=[a], device="cpu", block_dim=1)    # a CPU-only size
+    assert (wp.launch, wp.launch_tiled) == rec._orig   # restored on exit
+    assert rec.gpu_variants(double.module) == []
+    assert rec.gpu_variants(triple.module) == [64, 128]
+    names = {double.module.name, triple.module.name}
+    built, failed = aot.compile_loaded(90, use_ptx=False, names=names, recorder=rec)
+    assert (built, failed) == (4, [])   # double at 256; triple at 256, 64 and 128
+
+    def cubin(module, bd):
+        cuda_id = module.get_module_identifier(bd)
+        return tmp_path / "cache" / wp.__version__ / cuda_id / f"{cuda_id}.sm90.cubin"
+
+    for module, bd in ((double.module, 256), (triple.module, 256), (triple.module, 64),
+                       (triple.module, 128)):
+        assert cubin(module, bd).is_file() and cubin(module, bd).stat().st_size > 0, (module.name, bd)
+    assert not cubin(double.module, 64).exists()
     cuda_id = double.module.get_module_identifier(double.module.options["block_dim"])
-    cubin = tmp_path / "cache" / wp.__version__ / cuda_id / f"{cuda_id}.sm90.cubin"
-    assert cubin.is_file() and cubin.stat().st_size > 0
     parts = aot.pack(tmp_path / "cache", tmp_path / "pack")
     assert [q.name for q in parts] == ["warpcache.tar.xz.part00"]
     with tarfile.open(parts[0], "r:xz") as tar:
