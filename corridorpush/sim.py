@@ -222,29 +222,31 @@ class Sim:
             self._ts_cache = (ts.cuda_stream, wp.stream_from_torch(ts))
         return self._ts_cache[1]
 
-    # Both waits run inside ``wp.ScopedDevice(self.wp_device)``: Warp's ``Stream.wait_stream``
-    # records and waits on an event with no context guard of its own, so outside the scope (no
-    # CUDA context current on the thread, e.g. before torch has launched anything) both driver
-    # calls fail with CUDA error 201 and the streams are not ordered (seen on an H200).
+    # Warp's ``Stream.wait_stream`` records and waits on an event with no context guard of its
+    # own: where no CUDA context is current on the thread (e.g. before torch has launched
+    # anything) both driver calls fail with CUDA error 201 and the streams are not ordered (seen
+    # on an H200). So each wait makes the device's context current itself.
     def _warp_waits_torch(self) -> None:
         if self._wp_stream is not None:
-            self._wp_stream.wait_stream(self._torch_stream())
+            with self.wp_device.context_guard:
+                self._wp_stream.wait_stream(self._torch_stream())
 
     def _torch_waits_warp(self) -> None:
         if self._wp_stream is not None:
-            self._torch_stream().wait_stream(self._wp_stream)
+            with self.wp_device.context_guard:
+                self._torch_stream().wait_stream(self._wp_stream)
 
     def reset(self) -> Observation:
         """Reset every env (new spawn, task and actuator draws); returns the first observation."""
+        self._warp_waits_torch()
         with wp.ScopedDevice(self.wp_device):
-            self._warp_waits_torch()
             self._env_mask.fill_(1)
             self._art_mask.fill_(True)
             self._world_mask.fill_(True)
             self._sense()
             self._reset_masked()
             self.task.observe(self.arrays)
-            self._torch_waits_warp()
+        self._torch_waits_warp()
         return self._result.obs
 
     def randomize_episode_steps(self) -> None:
@@ -260,8 +262,8 @@ class Sim:
         """Advance every env one policy step (decimation physics steps); done envs reset inside."""
         self._check_actions(actions)
         self._action_in_t.copy_(actions.detach())   # a policy's output outside no_grad: no graph
+        self._warp_waits_torch()
         with wp.ScopedDevice(self.wp_device):
-            self._warp_waits_torch()
             if not self._use_graph:
                 self._step_body()
             elif self._graph is None:
@@ -271,7 +273,7 @@ class Sim:
                 self._graph = cap.graph
             else:
                 wp.capture_launch(self._graph)
-            self._torch_waits_warp()
+        self._torch_waits_warp()
         self._steps += 1
         if self.validate_actions and int(self._bad_action.numpy()[0]) != 0:
             self._bad_action.zero_()
@@ -301,14 +303,14 @@ class Sim:
                                     distinct=False))
         mask = np.zeros(self.num_envs, np.int32)
         mask[ids] = 1
+        self._warp_waits_torch()
         with wp.ScopedDevice(self.wp_device):
-            self._warp_waits_torch()
             self._env_mask.assign(mask)
             self._art_mask.assign(np.repeat(mask, 2).astype(bool))
             self._world_mask.assign(np.append(mask, 0).astype(bool))
             self._reset_masked()
             self.task.observe(self.arrays)
-            self._torch_waits_warp()
+        self._torch_waits_warp()
         return self._result.obs
 
     def numpy(self, copy: bool | None = True) -> dict[str, np.ndarray]:

@@ -249,7 +249,8 @@ def test_aot_cache_builds_cuda_binaries_without_a_gpu(tmp_path, monkeypatch):
 
     for module, bd in ((double.module, 256), (triple.module, 256), (triple.module, 64),
                        (triple.module, 128)):
-        assert cubin(module, bd).is_file() and cubin(module, bd).stat().st_size > 0, (module.name, bd)
+        f = cubin(module, bd)
+        assert f.is_file() and f.stat().st_size > 0, (module.name, bd)
     assert not cubin(double.module, 64).exists()
     cuda_id = double.module.get_module_identifier(double.module.options["block_dim"])
     parts = aot.pack(tmp_path / "cache", tmp_path / "pack")

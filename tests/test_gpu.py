@@ -64,8 +64,8 @@ print("base height", float(sim.state.base_pos[:, 2].min()))
 def test_stream_waits_have_a_cuda_context_on_a_fresh_thread():
     """Warp's Stream.wait_stream has no context guard: called where no CUDA context is current
     (a fresh process before torch has launched anything) it printed "Warp CUDA error 201:
-    invalid device context" and did not order the streams (H200, session 18). The Sim makes
-    every wait inside its device scope; a fresh process must run reset and step silently."""
+    invalid device context" and did not order the streams (H200, session 18). Each of the Sim's
+    waits makes the device's context current; a fresh process must run reset and step silently."""
     import subprocess
     import sys
     r = subprocess.run([sys.executable, "-c", _FIRST_CALLS], capture_output=True, text=True,
