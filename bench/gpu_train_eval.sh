@@ -4,6 +4,7 @@
 # 8 files under $OUT. Every step is switched by an environment variable:
 #
 #   GPUTEST=1         tests/test_gpu.py (CPU/CUDA agreement, stream ordering), in the background
+#                     once the benchmarks are done
 #   BENCH=1           bench/env_steps.py --split at 1024, 4096, 8192 envs (defaults)
 #   PROFILE=1         bench/profile_step.py at 4096 envs: GPU time per kernel of one policy step;
 #                     PROFILE="1 a:k=v b:k=v" profiles these variants too
@@ -55,13 +56,6 @@ EVAL=${EVAL:-}; post=45   # after training: the learner checkpoint split, the ta
 [ -n "${PLAY:-}" ] && post=$(( post + 90 ))
 { nvidia-smi --query-gpu=name,memory.total --format=csv,noheader; git log -1 --format='commit %h %s'; } | tee "$SUM"
 
-if [ -n "${GPUTEST:-}" ]; then
-  # in the background: its CPU half compiles Warp's CPU kernels (minutes on a bare machine) on the
-  # cores that training leaves idle; reported before the results are packed
-  ( timeout $(( CMD_S - 60 )) python3 -m pytest -q -x -p no:cacheprovider tests/test_gpu.py \
-      > /tmp/logs/gputest.log 2>&1; echo "exit $?" >> /tmp/logs/gputest.log ) &
-  gputest_pid=$!
-fi
 if [ -n "${BENCH:-}" ]; then
   timeout $(left) python3 bench/env_steps.py --device $DEV --envs $BENVS --steps ${BSTEPS:-40} --min-time-s ${BMIN_S:-1} --repeats ${BREPEATS:-2} --split \
       --terrain "$TERRAIN" --out /tmp/bench/default > /tmp/logs/bench_default.log 2>&1
@@ -81,8 +75,6 @@ if [ -n "${VARIANTS:-}" ]; then
   timeout $(left) python3 bench/env_steps.py --device $DEV --envs $VENVS --steps ${BSTEPS:-40} --min-time-s ${BMIN_S:-1} --repeats ${BREPEATS:-2} --split \
       --terrain "$TERRAIN" --out /tmp/bench/variants "${vargs[@]}" > /tmp/logs/bench_variants.log 2>&1
   echo "variant bench exit $? ($(elapsed) s)" | tee -a "$SUM"; grep -a "envs \|^|" /tmp/logs/bench_variants.log | tee -a "$SUM"
-  echo "warp kernel cache: $n_cached modules before the benchmarks, $(find "$WARP_CACHE_PATH" -name "*.cubin" 2>/dev/null | wc -l)" \
-       "after (the difference was compiled here)" | tee -a "$SUM"
   if [ -n "${PICK:-}" ]; then
     python3 - /tmp/bench/variants/env_steps.json "${PICK_FROM:-}" "$ENVS" > /tmp/train_sets <<'PY'
 import json, sys
@@ -105,6 +97,18 @@ if [ -n "${PROFILE_TRAIN:-}" ]; then
       --iterations 3 --out /tmp/bench/profile_train "${pt[@]}" > /tmp/logs/profile_train.log 2>&1
   echo "profile_train exit $? ($(elapsed) s)" | tee -a "$SUM"
   grep -a "^|\|share\|^\* \|sanity" /tmp/logs/profile_train.log | head -n 16 | tee -a "$SUM"
+fi
+if [ -n "${BENCH:-}${VARIANTS:-}${PROFILE:-}" ]; then
+  echo "warp kernel cache: $n_cached modules before the benchmarks, $(find "$WARP_CACHE_PATH" -name "*.cubin" 2>/dev/null | wc -l)" \
+       "after (the difference was compiled here)" | tee -a "$SUM"
+fi
+if [ -n "${GPUTEST:-}" ]; then
+  # in the background, after the timed benchmarks (its CUDA tests must not share the GPU with a
+  # timing): its CPU half compiles Warp's CPU kernels (minutes on a bare machine) on the cores
+  # that training leaves idle; reported before the results are packed
+  ( timeout $(left 60) python3 -m pytest -q -x -p no:cacheprovider tests/test_gpu.py \
+      > /tmp/logs/gputest.log 2>&1; echo "exit $?" >> /tmp/logs/gputest.log ) &
+  gputest_pid=$!
 fi
 tar -C /tmp -czf "$OUT/bench.tgz" bench logs 2>/dev/null
 
