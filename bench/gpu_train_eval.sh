@@ -4,7 +4,8 @@
 # 8 files under $OUT. Every step is switched by an environment variable:
 #
 #   GPUTEST=1         tests/test_gpu.py (CPU/CUDA agreement, stream ordering), in the background
-#                     once the benchmarks are done
+#                     once the benchmarks are done; GPUTEST="-k fresh_thread" picks tests (pytest
+#                     arguments), e.g. the CUDA-only ones that need no CPU kernels compiled
 #   BENCH=1           bench/env_steps.py --split at 1024, 4096, 8192 envs (defaults)
 #   PROFILE=1         bench/profile_step.py at 4096 envs: GPU time per kernel of one policy step;
 #                     PROFILE="1 a:k=v b:k=v" profiles these variants too
@@ -106,7 +107,8 @@ if [ -n "${GPUTEST:-}" ]; then
   # in the background, after the timed benchmarks (its CUDA tests must not share the GPU with a
   # timing): its CPU half compiles Warp's CPU kernels (minutes on a bare machine) on the cores
   # that training leaves idle; reported before the results are packed
-  ( timeout $(left 60) python3 -m pytest -q -x -p no:cacheprovider tests/test_gpu.py \
+  gt=(); [ "$GPUTEST" != 1 ] && gt=($GPUTEST)
+  ( timeout $(left 60) python3 -m pytest -q -x -p no:cacheprovider tests/test_gpu.py "${gt[@]}" \
       > /tmp/logs/gputest.log 2>&1; echo "exit $?" >> /tmp/logs/gputest.log ) &
   gputest_pid=$!
 fi
