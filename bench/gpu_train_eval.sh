@@ -99,7 +99,7 @@ if [ -n "${PROFILE_TRAIN:-}" ]; then
   echo "profile_train exit $? ($(elapsed) s)" | tee -a "$SUM"
   grep -a "^|\|share\|^\* \|sanity" /tmp/logs/profile_train.log | head -n 16 | tee -a "$SUM"
 fi
-if [ -n "${BENCH:-}${VARIANTS:-}${PROFILE:-}" ]; then
+if [ -n "${BENCH:-}${VARIANTS:-}${PROFILE:-}${PROFILE_TRAIN:-}" ]; then
   echo "warp kernel cache: $n_cached modules before the benchmarks, $(find "$WARP_CACHE_PATH" -name "*.cubin" 2>/dev/null | wc -l)" \
        "after (the difference was compiled here)" | tee -a "$SUM"
 fi
