@@ -20,6 +20,8 @@
 #   SETS="k=v ..."    extra --set overrides of a new run
 #   RUN_NAME=x        train into /tmp/runs/x instead (e.g. a variant seeded with
 #                     RESUME_FROM=/tmp/runs/full/model_latest.pt)
+#   PRESET="full noc noa" RUN_NAMES="full_scratch noc noa"  train several runs at once, sharing
+#                     the GPU for the same budget (see below)
 #   SNAPSHOTS=6       bring back up to this many actor-only snapshots (about 2 MB each) of the
 #                     checkpoints this command wrote, as <run>_snapshots.tgz, for
 #                     bench/snapshot_curve.py (Table XI success against training minutes); 0: none
@@ -112,30 +114,31 @@ if [ -n "${GPUTEST:-}" ]; then
       > /tmp/logs/gputest.log 2>&1; echo "exit $?" >> /tmp/logs/gputest.log ) &
   gputest_pid=$!
 fi
-tar -C /tmp -czf "$OUT/bench.tgz" bench logs 2>/dev/null
+[ -n "${BENCH:-}${VARIANTS:-}${PROFILE:-}${PROFILE_TRAIN:-}" ] && tar -C /tmp -czf "$OUT/bench.tgz" bench logs 2>/dev/null
 
-if [ -n "$PRESET" ]; then
-  NAME=${RUN_NAME:-$PRESET}; RUN=/tmp/runs/$NAME
-  args=(--preset "$PRESET" --num-envs "$ENVS" --device $DEV --max-iterations 100000 --run-dir "$RUN")
+train_run() {   # $1 run name, $2 preset, $3 budget [s]: trains (or resumes) /tmp/runs/$1
+  local NAME=$1 RUN=/tmp/runs/$1 args=(--preset "$2" --num-envs "$ENVS" --device $DEV --max-iterations 100000 --run-dir /tmp/runs/$1)
   if [ -f "$RUN/model_latest.pt" ]; then args+=(--resume "$RUN")
   else
     [ -n "${RESUME_FROM:-}" ] && args+=(--resume "$RESUME_FROM")
     for kv in ${SETS:-} $(cat /tmp/train_sets 2>/dev/null) sim.terrain.kind=\"$TERRAIN\"; do args+=(--set "$kv"); done
   fi
-  touch /tmp/stamp_train_$NAME; sleep 1     # checkpoints newer than this are this command's
-  budget=$(left $post)
-  echo "train $PRESET for $budget s: ${args[*]}" | tee -a "$SUM"
-  python3 -m corridorpush train "${args[@]}" --time-limit-s "$budget" >> /tmp/logs/train_$NAME.log 2>&1
-  echo "train exit $? at $(elapsed) s" | tee -a "$SUM"
+  echo "train $NAME ($2) for $3 s: ${args[*]}" | tee -a "$SUM"
+  python3 -m corridorpush train "${args[@]}" --time-limit-s "$3" >> /tmp/logs/train_$NAME.log 2>&1
+  echo "train $NAME exit $? at $(elapsed) s" | tee -a "$SUM"
   grep -a "^\[it\|rror\|Traceback" /tmp/logs/train_$NAME.log | tail -n 4 | tee -a "$SUM"
+}
+bring_back() {   # $1 run name: its policy, learner checkpoint and snapshots under $OUT
+  local NAME=$1 RUN=/tmp/runs/$1 pol="$OUT/$1_policy.pt"
+  [ "$n_runs" -gt 1 ] && pol=/tmp/snap_$NAME/${NAME}_policy.pt   # packed with the snapshots
+  rm -rf /tmp/${NAME}_learner.pt /tmp/snap_$NAME && mkdir -p /tmp/snap_$NAME
   # policy-only copy (small, ships) and a learner checkpoint without the Sim state (resumes the
   # learner on a fresh machine), split under the 16 MiB a returned file may have; nothing when
   # the run wrote no checkpoint (a stale learner file of an earlier command must not come back)
-  rm -f /tmp/${NAME}_learner.pt
   if [ ! -f "$RUN/model_latest.pt" ]; then
-    echo "no checkpoint in $RUN: nothing to bring back" | tee -a "$SUM"
-  else
-    python3 - "$RUN/model_latest.pt" "$OUT/${NAME}_policy.pt" /tmp/${NAME}_learner.pt <<'PY'
+    echo "no checkpoint in $RUN: nothing to bring back" | tee -a "$SUM"; return
+  fi
+  python3 - "$RUN/model_latest.pt" "$pol" /tmp/${NAME}_learner.pt <<'PY'
 import sys, torch
 from corridorpush.learn.checkpoint import policy_checkpoint
 from corridorpush.learn.distributed import shared_env_state
@@ -145,10 +148,8 @@ learner = dict(ck, env=shared_env_state(ck["env"]), counters=dict(ck["counters"]
 torch.save(learner, sys.argv[3])
 torch.save(policy_checkpoint(ck), sys.argv[2])
 PY
-    split -b 15m -d /tmp/${NAME}_learner.pt "$OUT/${NAME}_learner.pt.part"
-  fi
+  split -b 15m -d /tmp/${NAME}_learner.pt "$OUT/${NAME}_learner.pt.part"
   if [ "${SNAPSHOTS:-6}" -gt 0 ]; then
-    rm -rf /tmp/snap_$NAME && mkdir -p /tmp/snap_$NAME
     python3 - "$RUN" /tmp/stamp_train_$NAME "${SNAPSHOTS:-6}" /tmp/snap_$NAME <<'PY'
 import os, re, sys, torch
 from pathlib import Path
@@ -163,8 +164,22 @@ for f in dict.fromkeys(pick):
                f"{dest}/{run.name}_{f.stem}.pt")
 print(f"snapshots: {len(set(pick))} of {len(files)} checkpoints")
 PY
-    tar -C /tmp/snap_$NAME -czf "$OUT/${NAME}_snapshots.tgz" . 2>/dev/null
   fi
+  [ -n "$(ls /tmp/snap_$NAME)" ] && tar -C /tmp/snap_$NAME -czf "$OUT/${NAME}_snapshots.tgz" .
+}
+
+# PRESET="full noc noa" trains several runs at once on the one GPU (RUN_NAMES="full_scratch noc
+# noa" names them; default: the presets' names), each for the whole budget: the GPU time-slices
+# between them, so the runs compare at equal wall time and equal share of the device. With more
+# than one run each run's policy file travels inside its snapshots tarball (8 files come back).
+presets=($PRESET); names=(${RUN_NAMES:-${RUN_NAME:-$PRESET}}); n_runs=${#presets[@]}
+if [ "$n_runs" -gt 0 ]; then
+  [ ${#names[@]} -eq "$n_runs" ] || { echo "RUN_NAMES must name each of the $n_runs presets" | tee -a "$SUM"; exit 2; }
+  for n in "${names[@]}"; do touch /tmp/stamp_train_$n; done; sleep 1   # newer checkpoints are this command's
+  budget=$(left $(( post + 15 * (n_runs - 1) )))
+  pids=(); for i in "${!presets[@]}"; do train_run "${names[$i]}" "${presets[$i]}" "$budget" & pids+=($!); done
+  wait "${pids[@]}"
+  pids=(); for n in "${names[@]}"; do bring_back "$n" & pids+=($!); done; wait "${pids[@]}"
 fi
 
 ck=()
