@@ -116,11 +116,12 @@ if [ -n "${GPUTEST:-}" ]; then
 fi
 [ -n "${BENCH:-}${VARIANTS:-}${PROFILE:-}${PROFILE_TRAIN:-}" ] && tar -C /tmp -czf "$OUT/bench.tgz" bench logs 2>/dev/null
 
-train_run() {   # $1 run name, $2 preset, $3 budget [s]: trains (or resumes) /tmp/runs/$1
+train_run() {   # $1 run name, $2 preset, $3 budget [s], $4 seed checkpoint of a new run (or ""):
+                # trains /tmp/runs/$1, resuming it where it already exists
   local NAME=$1 RUN=/tmp/runs/$1 args=(--preset "$2" --num-envs "$ENVS" --device $DEV --max-iterations 100000 --run-dir /tmp/runs/$1)
   if [ -f "$RUN/model_latest.pt" ]; then args+=(--resume "$RUN")
   else
-    [ -n "${RESUME_FROM:-}" ] && args+=(--resume "$RESUME_FROM")
+    [ -n "$4" ] && args+=(--resume "$4")
     for kv in ${SETS:-} $(cat /tmp/train_sets 2>/dev/null) sim.terrain.kind=\"$TERRAIN\"; do args+=(--set "$kv"); done
   fi
   echo "train $NAME ($2) for $3 s: ${args[*]}" | tee -a "$SUM"
@@ -170,14 +171,20 @@ PY
 
 # PRESET="full noc noa" trains several runs at once on the one GPU (RUN_NAMES="full_scratch noc
 # noa" names them; default: the presets' names), each for the whole budget: the GPU time-slices
-# between them, so the runs compare at equal wall time and equal share of the device. With more
-# than one run each run's policy file travels inside its snapshots tarball (8 files come back).
+# between them, so the runs compare at equal wall time and equal share of the device.
+# RESUME_FROMS="a.pt - c.pt" seeds new runs one by one ("-": from scratch; default: RESUME_FROM
+# for each). With more than one run each run's policy file travels inside its snapshots tarball
+# (8 files come back; with three runs SNAPSHOTS=2 keeps what comes back under the 64 MiB a call
+# returns: a learner checkpoint is 12 MB, a snapshot 2 MB, a policy file 4 MB).
 presets=($PRESET); names=(${RUN_NAMES:-${RUN_NAME:-$PRESET}}); n_runs=${#presets[@]}
+seeds=(${RESUME_FROMS:-}); [ ${#seeds[@]} -eq 0 ] && for p in "${presets[@]}"; do seeds+=("${RESUME_FROM:--}"); done
 if [ "$n_runs" -gt 0 ]; then
   [ ${#names[@]} -eq "$n_runs" ] || { echo "RUN_NAMES must name each of the $n_runs presets" | tee -a "$SUM"; exit 2; }
+  [ ${#seeds[@]} -eq "$n_runs" ] || { echo "RESUME_FROMS must give each of the $n_runs presets a checkpoint or -" | tee -a "$SUM"; exit 2; }
   for n in "${names[@]}"; do touch /tmp/stamp_train_$n; done; sleep 1   # newer checkpoints are this command's
   budget=$(left $(( post + 15 * (n_runs - 1) )))
-  pids=(); for i in "${!presets[@]}"; do train_run "${names[$i]}" "${presets[$i]}" "$budget" & pids+=($!); done
+  pids=(); for i in "${!presets[@]}"; do s=${seeds[$i]}; [ "$s" = - ] && s=""
+    train_run "${names[$i]}" "${presets[$i]}" "$budget" "$s" & pids+=($!); done
   wait "${pids[@]}"
   pids=(); for n in "${names[@]}"; do bring_back "$n" & pids+=($!); done; wait "${pids[@]}"
 fi

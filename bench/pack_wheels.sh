@@ -2,8 +2,9 @@
 # Repacks the wheels that ../shared/tools/device-wheels downloaded (.devwheels/p1..pN: the wheels as
 # zip files, about 185 MB, four calls to the GPU machine) into fewer calls: the wheels' contents
 # unpacked, without the packages' own tests and examples (and MuJoCo's `experimental` viewer), as
-# one xz tarball (about 110 MB) cut into parts that each fit one call beside the working tree
-# (6.9 MB) and the kernel cache (.warpcache_a, 1.7 MB) within the 64 MiB a call carries.
+# one xz tarball (about 110 MB) cut into three parts of about 37 MB that each fit one call beside
+# the working tree (about 14 MB since session 28 shipped the ablations), the kernel cache
+# (.warpcache_a, 1.9 MB) or a learner checkpoint (12 MB) within the 64 MiB a call carries.
 #
 # Usage, from the project's root, after ../shared/tools/device-wheels:
 #     bash bench/pack_wheels.sh            # -> .devwheels/q1 .. qM, each with stage.sh
@@ -14,7 +15,7 @@
 # The last stage.sh unpacks everything into /tmp/site and writes /tmp/devenv.sh (the same layout
 # as the device-wheels parts make with pip --target, so bench/gpu_train_eval.sh works either way).
 set -euo pipefail
-cap=${PART_BYTES:-55500000}          # bytes a part; the call's budget is 67 108 864
+cap=${PART_BYTES:-40000000}          # bytes a part; the call's budget is 67 108 864
 root=$(git rev-parse --show-toplevel)
 cd "$root"
 src=.devwheels
