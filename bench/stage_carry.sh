@@ -5,7 +5,8 @@
 #   .warpcache_*/warpcache.tar.xz.part*  -> /tmp/carry/warpcache/ (bench/gpu_train_eval.sh
 #                                            unpacks the parts once all are there)
 #   .resume*/*                           -> /tmp/carry/resume/    (RESUME_FROM=/tmp/carry/resume/x;
-#                                            .resume, .resume_b, ...: one checkpoint per call)
+#                                            .resume, .resume_s28, ...: as many 12 MB learner
+#                                            checkpoints as fit a call beside the tree)
 set -eu
 mkdir -p /tmp/carry/warpcache /tmp/carry/resume
 for f in .warpcache_*/warpcache.tar.xz.part*; do [ -f "$f" ] && cp "$f" /tmp/carry/warpcache/; done

@@ -303,7 +303,8 @@ class CorridorConfig:
     2231 (trained on such goals in such strips) arrives in 1 % of the trials with the goal more
     than 135 degrees off the robot->box line, iteration 863 (never trained on them) in 6 %,
     2231 in 85 % within 45 degrees. The default 0.35 is trained with since session 27:
-    iteration 4110 arrives in 32 % beyond 135 degrees. 0 = the paper's corridors."""
+    iteration 4110 arrives in 32 % beyond 135 degrees, session 28's Full (1594 iterations from
+    scratch with it) in 59 %. 0 = the paper's corridors."""
     goal_tolerance: float = 0.25
     """Box within this planar distance of the local goal counts as reached [m]."""
     resample_on_reach: bool = True

@@ -43,10 +43,10 @@ def test_main_job_runs_the_shipped_policy(tmp_path):
 
 # A straight push on flat ground: robot 0.7 m behind a 0.4 m, 4 kg cube, goal 2 m ahead, one
 # 1.2 m wide corridor that reaches 0.8 m past the goal, a 10 s episode. Seed 0, four envs (four
-# noise streams). Measured with the shipped policy (iteration 4110) on seeds 0-9 x 4 envs: 40 of
-# 40 runs met every condition below (arrival at 3.3-5.1 s, robot and box inside the corridor for
-# all 10 s, the box 0.003-0.07 m from the goal at the end; iteration 2231: 40 of 40, 3.7-5.3 s,
-# 0.07-0.17 m), so the test asks 3 of 4 (a platform
+# noise streams). Measured with the shipped policy (session 28's iteration 1594) on seeds 0-9 x 4
+# envs: 40 of 40 runs met every condition below (arrival at 2.4-2.6 s, robot and box inside the
+# corridor for all 10 s, the box 0.03-0.12 m from the goal at the end; iteration 4110: 40 of 40,
+# 3.3-5.1 s, 0.003-0.07 m; 2231: 40 of 40, 3.7-5.3 s, 0.07-0.17 m), so the test asks 3 of 4 (a platform
 # whose floating point differs still passes; a policy that does not push, overshoots or leaves
 # the corridor fails).
 EASY = {"name": "easy_push", "bounds": [-3, 5, -3, 3], "terrain": "flat", "episode_s": 10.0,
@@ -85,5 +85,24 @@ def test_pretrained_api_runs_in_the_sim():
             obs = out.obs
     assert torch.isfinite(out.obs.actor).all() and out.reward.shape == (2,)
     import pytest
-    with pytest.raises(ValueError, match="allowed: full"):
+    with pytest.raises(ValueError, match="allowed: full, noc, noa"):
         corridorpush.pretrained("nope")
+
+
+def test_shipped_ablations_are_the_paper_ablations():
+    """NoC and NoA (Table XI's ablations) ship as actor-only files with their own configs: NoC
+    trained with the corridor vertices masked, NoA without the auxiliary rewards r2, r4-r11."""
+    for name in ("noc", "noa"):
+        meta = json.loads((POLICIES / f"{name}.json").read_text())
+        assert meta["preset"] == name and meta["iterations"] > 0 and meta["device"]
+        policy, cfg = corridorpush.pretrained(name)
+        assert policy.dims["num_actor_obs"] == 690 and policy.dims["num_actions"] == 12
+        with torch.no_grad():
+            assert torch.isfinite(policy(torch.randn(2, 690))).all()
+        aux = [getattr(cfg.reward, n) for n in corridorpush.REWARD_NAMES
+               if n.startswith("r") and n not in ("r1_nav_obj", "r3_nav_robot")]
+        assert len(aux) == 9
+        if name == "noc":
+            assert not cfg.obs.corridor_obs and all(w != 0 for w in aux)
+        else:
+            assert cfg.obs.corridor_obs and all(w == 0 for w in aux)

@@ -178,8 +178,10 @@ def policy_checkpoint(ckpt: dict) -> dict:
     return dict(ckpt, algorithm={}, env={}, rng={}, obs=None, policy_only=True)
 
 
-PRETRAINED = ("full",)
-"""Policies shipped in the package (corridorpush/policies/<name>.pt, described in <name>.json)."""
+PRETRAINED = ("full", "noc", "noa")
+"""Policies shipped in the package (corridorpush/policies/<name>.pt, described in <name>.json):
+the Full model the README's main job runs (with its critics, so that training can warm-start from
+it) and the paper's two ablations as actor-only files (:func:`actor_snapshot`), for Table XI."""
 
 
 def pretrained_path(name: str = "full") -> Path:
