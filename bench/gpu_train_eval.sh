@@ -118,7 +118,7 @@ fi
 
 train_run() {   # $1 run name, $2 preset, $3 budget [s], $4 seed checkpoint of a new run (or ""):
                 # trains /tmp/runs/$1, resuming it where it already exists
-  local NAME=$1 RUN=/tmp/runs/$1 args=(--preset "$2" --num-envs "$ENVS" --device $DEV --max-iterations 100000 --run-dir /tmp/runs/$1)
+  local NAME=$1 RUN=/tmp/runs/$1; local args=(--preset "$2" --num-envs "$ENVS" --device $DEV --max-iterations 100000 --run-dir "$RUN")
   if [ -f "$RUN/model_latest.pt" ]; then args+=(--resume "$RUN")
   else
     [ -n "$4" ] && args+=(--resume "$4")

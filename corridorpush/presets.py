@@ -23,11 +23,15 @@ def noc(**overrides) -> SimConfig:
     return dataclasses.replace(base, obs=dataclasses.replace(base.obs, corridor_obs=False))
 
 
+AUX_REWARDS = tuple(n for n in REWARD_NAMES
+                    if n.startswith("r") and n not in ("r1_nav_obj", "r3_nav_robot"))
+"""The paper's auxiliary navigation rewards r_2, r_4..r_11, which NoA sets to 0."""
+
+
 def noa(**overrides) -> SimConfig:
-    """NoA ablation: no auxiliary navigation rewards (r_2, r_4..r_11 set to 0)."""
+    """NoA ablation: no auxiliary navigation rewards (:data:`AUX_REWARDS` set to 0)."""
     base = SimConfig(**overrides)
-    aux = {n: 0.0 for n in REWARD_NAMES if n.startswith("r") and n not in ("r1_nav_obj",
-                                                                          "r3_nav_robot")}
+    aux = {n: 0.0 for n in AUX_REWARDS}
     return dataclasses.replace(base, reward=dataclasses.replace(base.reward, **aux))
 
 

@@ -17,6 +17,7 @@ from corridorpush.cli import main
 from corridorpush.evaluation import harness
 from corridorpush.evaluation.missions import mission_from_dict, run_mission
 from corridorpush.learn.checkpoint import load_policy
+from corridorpush.presets import AUX_REWARDS
 
 POLICIES = Path(corridorpush.__file__).resolve().parent / "policies"
 
@@ -99,8 +100,7 @@ def test_shipped_ablations_are_the_paper_ablations():
         assert policy.dims["num_actor_obs"] == 690 and policy.dims["num_actions"] == 12
         with torch.no_grad():
             assert torch.isfinite(policy(torch.randn(2, 690))).all()
-        aux = [getattr(cfg.reward, n) for n in corridorpush.REWARD_NAMES
-               if n.startswith("r") and n not in ("r1_nav_obj", "r3_nav_robot")]
+        aux = [getattr(cfg.reward, n) for n in AUX_REWARDS]
         assert len(aux) == 9
         if name == "noc":
             assert not cfg.obs.corridor_obs and all(w != 0 for w in aux)
