@@ -21,10 +21,13 @@
 #   RUN_NAME=x        train into /tmp/runs/x instead (e.g. a variant seeded with
 #                     RESUME_FROM=/tmp/runs/full/model_latest.pt)
 #   PRESET="full noc noa" RUN_NAMES="full_scratch noc noa"  train several runs at once, sharing
-#                     the GPU for the same budget (see below)
+#                     the GPU for the same budget (see below); RUN_SETS="- k=v k=v,k=v" gives
+#                     each new run its own overrides besides SETS
 #   SNAPSHOTS=6       bring back up to this many actor-only snapshots (about 2 MB each) of the
 #                     checkpoints this command wrote, as <run>_snapshots.tgz, for
-#                     bench/snapshot_curve.py (Table XI success against training minutes); 0: none
+#                     bench/snapshot_curve.py (Table XI success against training minutes); 0: none;
+#                     SNAPSHOT_CRITICS=1 keeps both critics (policy files of about 4 MB, which
+#                     ship and warm-start training: one run with SNAPSHOTS=6 brings back 42 MB)
 #   PROFILE_TRAIN=1   bench/profile_train.py at $ENVS envs: env steps alone against the training's
 #                     collection and update (the run's SETS, picked variant and RESUME_FROM)
 #   EVAL="full noc"   Table XI for these runs (216 trials per cell), PLAY=1 the missions (Full)
@@ -116,13 +119,14 @@ if [ -n "${GPUTEST:-}" ]; then
 fi
 [ -n "${BENCH:-}${VARIANTS:-}${PROFILE:-}${PROFILE_TRAIN:-}" ] && tar -C /tmp -czf "$OUT/bench.tgz" bench logs 2>/dev/null
 
-train_run() {   # $1 run name, $2 preset, $3 budget [s], $4 seed checkpoint of a new run (or ""):
-                # trains /tmp/runs/$1, resuming it where it already exists
+train_run() {   # $1 run name, $2 preset, $3 budget [s], $4 seed checkpoint of a new run (or ""),
+                # $5 the new run's own overrides (k=v,k=v or ""): trains /tmp/runs/$1, resuming
+                # it where it already exists (a resumed run keeps the config it was started with)
   local NAME=$1 RUN=/tmp/runs/$1; local args=(--preset "$2" --num-envs "$ENVS" --device $DEV --max-iterations 100000 --run-dir "$RUN")
   if [ -f "$RUN/model_latest.pt" ]; then args+=(--resume "$RUN")
   else
     [ -n "$4" ] && args+=(--resume "$4")
-    for kv in ${SETS:-} $(cat /tmp/train_sets 2>/dev/null) sim.terrain.kind=\"$TERRAIN\"; do args+=(--set "$kv"); done
+    for kv in ${SETS:-} ${5//,/ } $(cat /tmp/train_sets 2>/dev/null) sim.terrain.kind=\"$TERRAIN\"; do args+=(--set "$kv"); done
   fi
   echo "train $NAME ($2) for $3 s: ${args[*]}" | tee -a "$SUM"
   python3 -m corridorpush train "${args[@]}" --time-limit-s "$3" >> /tmp/logs/train_$NAME.log 2>&1
@@ -151,17 +155,18 @@ torch.save(policy_checkpoint(ck), sys.argv[2])
 PY
   split -b 15m -d /tmp/${NAME}_learner.pt "$OUT/${NAME}_learner.pt.part"
   if [ "${SNAPSHOTS:-6}" -gt 0 ]; then
-    python3 - "$RUN" /tmp/stamp_train_$NAME "${SNAPSHOTS:-6}" /tmp/snap_$NAME <<'PY'
+    python3 - "$RUN" /tmp/stamp_train_$NAME "${SNAPSHOTS:-6}" /tmp/snap_$NAME "${SNAPSHOT_CRITICS:-0}" <<'PY'
 import os, re, sys, torch
 from pathlib import Path
-from corridorpush.learn.checkpoint import actor_snapshot
+from corridorpush.learn.checkpoint import actor_snapshot, policy_checkpoint
 run, stamp = Path(sys.argv[1]), os.path.getmtime(sys.argv[2])
 k, dest = int(sys.argv[3]), sys.argv[4]
+small = policy_checkpoint if sys.argv[5] == "1" else actor_snapshot   # critics kept: shippable
 files = sorted((f for f in run.glob("model_*.pt") if re.fullmatch(r"model_\d+\.pt", f.name)
                 and f.stat().st_mtime > stamp), key=lambda f: int(f.stem.split("_")[1]))
 pick = [files[round(i * (len(files) - 1) / max(k - 1, 1))] for i in range(min(k, len(files)))]
 for f in dict.fromkeys(pick):
-    torch.save(actor_snapshot(torch.load(f, map_location="cpu", weights_only=False)),
+    torch.save(small(torch.load(f, map_location="cpu", weights_only=False)),
                f"{dest}/{run.name}_{f.stem}.pt")
 print(f"snapshots: {len(set(pick))} of {len(files)} checkpoints")
 PY
@@ -173,7 +178,10 @@ PY
 # noa" names them; default: the presets' names), each for the whole budget: the GPU time-slices
 # between them, so the runs compare at equal wall time and equal share of the device.
 # RESUME_FROMS="a.pt - c.pt" seeds new runs one by one ("-": from scratch; default: RESUME_FROM
-# for each). With more than one run each run's policy file travels inside its snapshots tarball
+# for each). RUN_SETS="- sim.corridor.corner_fraction=0.2 train.entropy_coef=0.005,train.gamma=0.99"
+# gives new runs their own --set overrides, one entry a run ("-": none; k=v pairs joined by
+# commas, so a value holding a comma goes in SETS, which every new run gets): one change a run,
+# side by side on the same GPU share. With more than one run each run's policy file travels inside its snapshots tarball
 # (8 files come back; with three runs SNAPSHOTS=2 keeps what comes back under the 64 MiB a call
 # returns: a learner checkpoint is 12 MB, a snapshot 2 MB, a policy file 4 MB).
 presets=($PRESET); names=(${RUN_NAMES:-${RUN_NAME:-$PRESET}}); n_runs=${#presets[@]}
@@ -181,10 +189,12 @@ seeds=(${RESUME_FROMS:-}); [ ${#seeds[@]} -eq 0 ] && for p in "${presets[@]}"; d
 if [ "$n_runs" -gt 0 ]; then
   [ ${#names[@]} -eq "$n_runs" ] || { echo "RUN_NAMES must name each of the $n_runs presets" | tee -a "$SUM"; exit 2; }
   [ ${#seeds[@]} -eq "$n_runs" ] || { echo "RESUME_FROMS must give each of the $n_runs presets a checkpoint or -" | tee -a "$SUM"; exit 2; }
+  run_sets=(${RUN_SETS:-}); [ ${#run_sets[@]} -eq 0 ] && for p in "${presets[@]}"; do run_sets+=(-); done
+  [ ${#run_sets[@]} -eq "$n_runs" ] || { echo "RUN_SETS must give each of the $n_runs presets its overrides (k=v,k=v) or -" | tee -a "$SUM"; exit 2; }
   for n in "${names[@]}"; do touch /tmp/stamp_train_$n; done; sleep 1   # newer checkpoints are this command's
   budget=$(left $(( post + 15 * (n_runs - 1) )))
-  pids=(); for i in "${!presets[@]}"; do s=${seeds[$i]}; [ "$s" = - ] && s=""
-    train_run "${names[$i]}" "${presets[$i]}" "$budget" "$s" & pids+=($!); done
+  pids=(); for i in "${!presets[@]}"; do s=${seeds[$i]}; [ "$s" = - ] && s=""; r=${run_sets[$i]}; [ "$r" = - ] && r=""
+    train_run "${names[$i]}" "${presets[$i]}" "$budget" "$s" "$r" & pids+=($!); done
   wait "${pids[@]}"
   pids=(); for n in "${names[@]}"; do bring_back "$n" & pids+=($!); done; wait "${pids[@]}"
 fi

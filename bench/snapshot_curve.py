@@ -10,6 +10,11 @@ Each snapshot (a learner checkpoint, or the small actor-only copy that
 than Table XI's 216: a curve, not the table) and the same seed, so every snapshot meets the same
 trials. The training minutes come from the checkpoint's own clock (``counters.wall_time``,
 cumulative over resumes). Writes ``curve.json``, ``curve.md`` and ``curve.png`` under ``--out``.
+``--merge`` adds the rows of earlier ``curve.json`` files (same trials, seed, sizes and levels),
+so that a run trained over several sessions gets one curve without evaluating old snapshots
+again:
+
+    python bench/snapshot_curve.py --merge s28/curve.json --snapshots s29/*.pt --out s29/curve
 Runs on CPU or GPU (``--device``).
 """
 
@@ -46,11 +51,41 @@ def snapshot_files(specs: list[str], tmp: Path) -> list[Path]:
     return files
 
 
+MERGE_KEYS = ("trials_per_cell", "sizes", "levels", "seed")
+"""What an earlier curve must share with this one to be merged into it (the device may differ:
+the evaluation is the same on CPU and GPU up to float rounding)."""
+
+
+def merged_rows(paths: list[str], meta: dict) -> list[dict]:
+    """The rows of earlier ``curve.json`` files; SystemExit naming ``--merge`` where a file is
+    missing, is not a curve, or was measured on other trials than ``meta`` describes."""
+    import json
+    rows = []
+    for spec in paths:
+        p = Path(spec)
+        if not p.is_file():
+            raise SystemExit(f"--merge: {p} does not exist")
+        try:
+            d = json.loads(p.read_text())
+            old, new_rows = d["meta"], list(d["rows"])
+        except (ValueError, KeyError, TypeError) as e:
+            raise SystemExit(f"--merge: {p} is not a curve.json of this script ({e})") from None
+        for key in MERGE_KEYS:
+            a, b = old.get(key), meta[key]
+            if (list(a) if isinstance(a, (list, tuple)) else a) != b:
+                raise SystemExit(f"--merge: {p} has {key} = {a}, this curve {b}: the rows "
+                                 "would not be measured on the same trials")
+        rows += new_rows
+    return rows
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, allow_abbrev=False,
                                 formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("--snapshots", nargs="+", required=True,
+    p.add_argument("--snapshots", nargs="+", default=[],
                    help="checkpoint files, run folders or <run>_snapshots.tgz")
+    p.add_argument("--merge", nargs="+", default=[],
+                   help="curve.json files of earlier runs of this script to add to the curve")
     p.add_argument("--trials", type=int, default=36, help="trials per Table XI cell")
     p.add_argument("--sizes", type=float, nargs="+", default=[0.3, 0.4, 0.5])
     p.add_argument("--levels", type=int, nargs="+", default=[1, 2], choices=[1, 2])
@@ -62,6 +97,11 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     if not 1 <= args.trials <= 10000:
         raise SystemExit(f"--trials {args.trials}: allowed range [1, 10000]")
+    if not args.snapshots and not args.merge:
+        raise SystemExit("--snapshots or --merge: give at least one")
+    meta = {"trials_per_cell": args.trials, "sizes": args.sizes, "levels": args.levels,
+            "seed": args.seed, "device": args.device}
+    merged = merged_rows(args.merge, meta)
     import numpy as np
     import torch
     from corridorpush.env import quiet_warp
@@ -72,7 +112,7 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for f in snapshot_files(args.snapshots, Path(tmp)):
+        for f in snapshot_files(args.snapshots, Path(tmp)) if args.snapshots else []:
             ck = torch.load(f, map_location="cpu", weights_only=False)
             policy = harness.checkpoint_policy(f, args.device)
             cfg = harness.checkpoint_eval_config(f)   # pushes and forces off, as `evaluate`
@@ -92,9 +132,7 @@ def main(argv=None) -> int:
             print(f"{f.name}: iteration {row['iteration']}, {row['minutes']:.1f} min: success "
                   f"{row['success_rate']:.1f} %, arrival {row['arrival_rate']:.1f} %, falls "
                   f"{row['fall_rate']:.1f} % ({row['n']} trials)", file=sys.stderr, flush=True)
-    rows.sort(key=lambda r: r["iteration"])
-    meta = {"trials_per_cell": args.trials, "sizes": args.sizes, "levels": args.levels,
-            "seed": args.seed, "device": args.device}
+    rows = sorted(rows + merged, key=lambda r: r["iteration"])
     lines = [f"Table XI cells {args.sizes} x levels {args.levels}, {args.trials} trials a cell, "
              f"seed {args.seed}, device {args.device}\n",
              "| iteration | training [min] | success [%] | " +

@@ -201,6 +201,22 @@ def test_actor_snapshot_and_snapshot_curve(tmp_path):
     assert abs(rows[0]["minutes"] - ck["counters"]["wall_time"] / 60) < 1e-6
     assert (out / "curve.png").stat().st_size > 5000 and "| iteration |" in \
         (out / "curve.md").read_text()
+    # --merge: an earlier curve joins a new one (here with no new snapshot) when it was measured
+    # on the same trials, and is refused, naming --merge, when it was not
+    small = ["--trials", "1", "--sizes", "0.3", "--levels", "1"]
+    assert mod.main(["--merge", str(out / "curve.json"), *small, "--out", str(tmp_path / "m")]) == 0
+    assert json.loads((tmp_path / "m" / "curve.json").read_text())["rows"] == rows
+    for bad, why in ((["--trials", "2", "--sizes", "0.3", "--levels", "1"], "trials_per_cell"),
+                     ([*small, "--seed", "1"], "seed"), (small[:2], "sizes")):
+        with pytest.raises(SystemExit, match=f"--merge: .* has {why}"):
+            mod.main(["--merge", str(out / "curve.json"), *bad, "--out", str(tmp_path / "m")])
+    with pytest.raises(SystemExit, match="--merge: .* does not exist"):
+        mod.main(["--merge", str(tmp_path / "none.json"), "--out", str(tmp_path / "m")])
+    (tmp_path / "bad.json").write_text("{}")
+    with pytest.raises(SystemExit, match="--merge: .* is not a curve.json"):
+        mod.main(["--merge", str(tmp_path / "bad.json"), "--out", str(tmp_path / "m")])
+    with pytest.raises(SystemExit, match="--snapshots or --merge"):
+        mod.main(["--out", str(tmp_path / "m")])
     with pytest.raises(SystemExit, match="--trials"):
         mod.main(["--snapshots", str(src), "--trials", "0", "--out", str(out)])
     with pytest.raises(SystemExit, match="--snapshots"):
