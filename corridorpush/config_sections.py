@@ -304,7 +304,8 @@ class CorridorConfig:
     than 135 degrees off the robot->box line, iteration 863 (never trained on them) in 6 %,
     2231 in 85 % within 45 degrees. The default 0.35 is trained with since session 27:
     iteration 4110 arrives in 32 % beyond 135 degrees, session 28's Full (1594 iterations from
-    scratch with it) in 59 %. 0 = the paper's corridors."""
+    scratch with it) in 59 %, iteration 3800 of that run (the shipped policy) in 58 %, succeeding
+    in 56 % (1594: 49 %). 0 = the paper's corridors."""
     goal_tolerance: float = 0.25
     """Box within this planar distance of the local goal counts as reached [m]."""
     resample_on_reach: bool = True
@@ -312,6 +313,12 @@ class CorridorConfig:
     """Share of training resets that draw a perpendicular-turn task instead (two corridors at a
     right angle, the paper's stated failure case; see kernels/corridor_tasks.py store_corner_task).
     0 = the paper's training distribution."""
+    corner_stance: float = 0.6
+    """Corner tasks: room the second corridor leaves behind the turn for the robot, beyond the box's
+    half size and before the margin [m]. The robot's base stands about 0.7 m behind the turn when
+    the switch fires (the box within ``goal_tolerance`` of it, the base about 0.45 m behind a 0.6 m
+    box's centre); the ``corner`` mission leaves 0.65 m, and its only time outside is that
+    hand-off (docs/results.md, session 29). Smaller values train tight hand-offs."""
 
     def validate(self):
         if len(self.zeta_levels) != len(self.margin_levels) or \
@@ -331,6 +338,7 @@ class CorridorConfig:
         _check_value("corridor.goal_tolerance", self.goal_tolerance, 0.0, 5.0, lo_open=True)
         _check_value("corridor.curriculum_momentum", self.curriculum_momentum, 0.0, 1.0)
         _check_value("corridor.corner_fraction", self.corner_fraction, 0.0, 1.0)
+        _check_value("corridor.corner_stance", self.corner_stance, 0.0, 2.0)
         _check_value("corridor.random_axis_fraction", self.random_axis_fraction, 0.0, 1.0)
         _check_value("corridor.walkround_clearance", self.walkround_clearance, 0.0, 2.0)
 

@@ -97,13 +97,9 @@ def store_training_corridor(env: int, u_alpha: float, u_margin: float, u_mix: fl
     return 0
 
 
-CORNER_STANCE = wp.constant(0.6)
-"""Corner tasks: the robot's pushing stance behind the box at the turn, beyond its half size [m]."""
-
-
 @wp.func
 def store_corner_task(env: int, u_l1: float, u_l2: float, u_side: float, m: float,
-                      box_half: float, p_r: wp.vec2, p_obj: wp.vec2,
+                      box_half: float, stance: float, p_r: wp.vec2, p_obj: wp.vec2,
                       final_goal_out: wp.array(dtype=wp.vec2),
                       corridor_out: wp.array2d(dtype=wp.vec2),
                       local_goal_out: wp.array(dtype=wp.vec2),
@@ -114,8 +110,9 @@ def store_corner_task(env: int, u_l1: float, u_l2: float, u_side: float, m: floa
     push on along d0 = unit(p_obj - p_r) for L1 ~ U[0.8, 1.6] m to the turn c, then along
     n = +-perp(d0) for L2 ~ U[0.8, 2.0] m to the final goal g. Corridor 0 holds robot, box and c
     (local goal c); corridor 1 holds c, g, the robot behind the box at the turn (c - d0 s) and the
-    pushing stance for the new direction (c - n s), s = box_half + CORNER_STANCE, so the robot can
-    walk round the box inside the corridors. Both are grown by m. Returns the sequence length 2."""
+    pushing stance for the new direction (c - n s), s = box_half + stance
+    (CorridorConfig.corner_stance), so the robot can walk round the box inside the corridors.
+    Both are grown by m. Returns the sequence length 2."""
     d0 = push_direction(p_r, p_obj, p_obj)
     c = p_obj + (0.8 + 0.8 * u_l1) * d0
     n = perp(d0)
@@ -123,7 +120,7 @@ def store_corner_task(env: int, u_l1: float, u_l2: float, u_side: float, m: floa
         n = -n
     g = c + (0.8 + 1.2 * u_l2) * n
     b0 = corridor_bounds(p_r, p_obj, c, d0, m)
-    st = box_half + CORNER_STANCE
+    st = box_half + stance
     b1 = union_bounds(corridor_bounds(c - st * n, c, g, n, m),
                       corridor_bounds(c - st * d0, c, g, n, m))
     for i in range(4):
@@ -156,6 +153,7 @@ def reset_corridor(
     seed: int,
     goal_tolerance: float,
     corner_fraction: float,
+    corner_stance: float,
     random_axis_fraction: float,
     walkround_clearance: float,
     # Data in:
@@ -199,8 +197,9 @@ def reset_corridor(
         u1 = wp.randf(state)
         u2 = wp.randf(state)
         u3 = wp.randf(state)
-        seq_len_out[env] = store_corner_task(env, u1, u2, u3, m, half, xy(base_pos[env]),
-                                             xy(box_pos[env]), final_goal, corridor_out,
+        seq_len_out[env] = store_corner_task(env, u1, u2, u3, m, half, corner_stance,
+                                             xy(base_pos[env]), xy(box_pos[env]), final_goal,
+                                             corridor_out,
                                              local_goal_out, seq_vertices_out, seq_goals_out)
         return
     u_mix = wp.randf(state)
@@ -277,7 +276,8 @@ def launch_reset_corridor(cfg: CorridorConfig, seed: int, sim, task, env_mask: w
     wp.launch(reset_corridor, dim=task.corridor.shape[0],
               inputs=[task_sampling.salted_seed(seed, task_sampling.SALT_RESET_CORRIDOR),
                       float(cfg.goal_tolerance), float(cfg.corner_fraction),
-                      float(cfg.random_axis_fraction), float(cfg.walkround_clearance),
+                      float(cfg.corner_stance), float(cfg.random_axis_fraction),
+                      float(cfg.walkround_clearance),
                       sim.rng_counter,
                       env_mask, task.external, sim.base_pos, sim.box_pos, sim.box_size,
                       task.zeta, task.margin_range],

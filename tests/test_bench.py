@@ -309,3 +309,59 @@ def test_reward_landscape_follows_table_iv(tmp_path):
     assert "| arc 90 deg |" in (tmp_path / "landscape.md").read_text()
     with pytest.raises(ValueError, match="radius = 0.1 is outside the allowed range"):
         mod.landscape(180.0, 2.0, 0.1, 1.5, [0.0])
+
+
+def _handoff_probe():
+    spec = importlib.util.spec_from_file_location("handoff_probe",
+                                                  ROOT / "bench" / "handoff_probe.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_handoff_probe_classifies_steps_outside():
+    """A step outside the active corridor is a hand-off step when robot and box are inside the
+    corridor before it in the chain, an exit otherwise (and on a done step outside)."""
+    from types import SimpleNamespace
+    mod = _handoff_probe()
+    c0 = [[0, 0], [2, 0], [2, 1], [0, 1]]
+    c1 = [[1, 0], [2, 0], [2, 3], [1, 3]]
+    # t0: in C0; t1: C1 active, robot in C0 only; t2: robot outside both; t3: done, its cost
+    # outside; t4: after the trial
+    col = lambda *v: np.array(v)[:, None]
+    tr = SimpleNamespace(robot_inside=col(1, 0, 0, 1, 0).astype(bool),
+                         box_inside=col(1, 1, 1, 1, 0).astype(bool),
+                         robot_cost_out=col(0, 1, 1, 1, 1).astype(bool),
+                         box_cost_out=col(0, 0, 0, 0, 0).astype(bool),
+                         done=col(0, 0, 0, 1, 0).astype(bool), seq_index=col(0, 1, 1, 1, 1),
+                         base_xy=np.array([[[0.5, 0.5]], [[0.8, 0.5]], [[0.8, 2.0]], [[0, 0]],
+                                           [[0, 0]]]),
+                         box_xy=np.array([[[1.0, 0.5]], [[1.5, 0.5]], [[1.5, 1.5]], [[0, 0]],
+                                          [[0, 0]]]))
+    counts = mod.classify_outside(tr, np.array([[c0, c1]], float))
+    assert counts.tolist() == [[3, 1, 2]]
+    rows = mod.summarize(np.array([[3, 1, 2], [2, 2, 0], [0, 0, 0]]), np.array([1, 1, 1], bool),
+                         np.array([0, 0, 1], bool), {"all": np.ones(3, bool)})
+    assert rows[0]["handoff_only"] == 1 and rows[0]["success_if_handoff_counted_pct"] == \
+        pytest.approx(200 / 3)
+    with pytest.raises(ValueError, match="corridors must be"):
+        mod.classify_outside(tr, np.zeros((1, 4, 2)))
+
+
+def test_handoff_probe_cpu(tmp_path):
+    """bench/handoff_probe.py end to end: one Table XI trial and one corner mission run of the
+    shipped policy, 1 s each; bad input names the parameter."""
+    mod = _handoff_probe()
+    from corridorpush.learn.checkpoint import pretrained_path
+    ck = str(pretrained_path("full"))
+    assert mod.main(["--checkpoint", ck, "--trials", "1", "--sizes", "0.4", "--levels", "2",
+                     "--missions", "corner", "--repeats", "1", "--episode-s", "1",
+                     "--out", str(tmp_path)]) == 0
+    rows = json.loads((tmp_path / "handoff.json").read_text())["rows"]
+    assert [r["group"] for r in rows][-2:] == ["Table XI, all", "mission corner"]
+    assert all(r["handoff_only"] <= r["trials"] for r in rows)
+    assert "| mission corner | 1 |" in (tmp_path / "handoff.md").read_text()
+    for bad, name in ((["--trials", "-1"], "--trials"), (["--repeats", "0"], "--repeats"),
+                      (["--trials", "0"], "nothing to probe")):
+        with pytest.raises(SystemExit, match=name):
+            mod.main(["--checkpoint", ck, *bad, "--out", str(tmp_path)])

@@ -88,3 +88,33 @@ def test_corner_fraction_range_checked():
     cfg.corridor.corner_fraction = 1.5
     with pytest.raises(ValueError, match="corridor.corner_fraction"):
         cfg.validate()
+
+
+@pytest.mark.parametrize("stance", [0.0, 0.6])
+def test_corner_stance_sets_the_room_behind_the_turn(stance):
+    """corridor.corner_stance: the second corridor reaches half the box + stance + the margin
+    behind the turn (along the first push direction), so a small stance trains tight hand-offs."""
+    cfg = SimConfig()
+    cfg.terrain.kind = "flat"
+    cfg.rand = RandomizationConfig.off()
+    cfg.corridor.corner_fraction = 1.0
+    cfg.corridor.corner_stance = stance
+    s = cp.Sim(cfg, num_envs=N, device="cpu", seed=5)
+    s.reset()
+    sv, sg = s.task.arrays.seq_vertices.numpy(), s.task.arrays.seq_goals.numpy()
+    lo, hi = s.task.arrays.margin_range.numpy()
+    box = s.state.box_pos[:, :2].numpy()
+    for e in range(N):
+        turn = sg[e, 0]
+        d0 = (turn - box[e]) / np.linalg.norm(turn - box[e])
+        half = 0.5 * s.scene.params.box_size[e, 0]
+        behind = float(np.max((turn - sv[e, 1]) @ d0))     # c1's reach behind the turn [m]
+        assert half + stance + lo - TOL <= behind <= half + stance + hi + TOL
+
+
+def test_corner_stance_range_checked():
+    cfg = SimConfig()
+    cfg.corridor.corner_stance = -0.1
+    with pytest.raises(ValueError, match=r"corridor.corner_stance = -0.1 is outside the allowed "
+                                         r"range \[0.0, 2.0\]"):
+        cfg.validate()

@@ -1,0 +1,154 @@
+"""Where a policy leaves its corridors: at a hand-off, or for real.
+
+A trial's success needs robot base and box centre inside the *active* corridor at every step
+(docs/evaluation.md). When the box reaches a local goal the next corridor of the chain becomes
+active at once, while the robot still stands behind the box: if the next corridor leaves less room
+behind its start than that, the robot is outside the active corridor for a few steps although it
+is still inside the one it just left (an obstacle-free rectangle too). This probe classes every
+step outside the active corridor of each trial as
+
+* ``handoff``: robot and box each inside the active corridor or the one before it in the chain;
+* ``exit``: either of them outside both (or a done step outside, whose state is the next
+  episode's),
+
+for Table XI (``--trials`` a cell, the ``evaluate`` protocol and seed) and for missions
+(``--missions``, ``--repeats`` envs each), and writes ``handoff.json`` and ``handoff.md``:
+
+    python bench/handoff_probe.py --checkpoint corridorpush/policies/full.pt --trials 36 \\
+        --missions corner dogleg --out runs/handoff
+
+The scoring itself is unchanged: a hand-off step still counts as outside.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def classify_outside(traj, corridors) -> np.ndarray:
+    """(N, 3) int counts per env: steps outside the active corridor (as
+    :func:`corridorpush.evaluation.metrics.score` counts them), of them hand-off steps, exit
+    steps. ``traj``: a :class:`~corridorpush.evaluation.metrics.Trajectories` (or any object with
+    its ``robot_inside``, ``box_inside``, ``robot_cost_out``, ``box_cost_out``, ``done`` (T, N),
+    ``seq_index`` (T, N), ``base_xy``, ``box_xy`` (T, N, 2) [m]); ``corridors`` (N, K, 4, 2) each
+    env's chain (CCW vertices)."""
+    from corridorpush.evaluation.planner import edge_distances
+    T, n = np.shape(traj.robot_inside)
+    C = np.asarray(corridors, dtype=np.float64)
+    if C.ndim != 4 or C.shape[0] != n or C.shape[2:] != (4, 2):
+        raise ValueError(f"corridors must be (N={n}, K, 4, 2), got {C.shape}")
+    done = np.asarray(traj.done, bool)
+    first_done = np.where(done.any(axis=0), done.argmax(axis=0), T)
+    counts = np.zeros((n, 3), dtype=np.int64)
+    for e in range(n):
+        for t in range(min(int(first_done[e]), T - 1) + 1):      # the trial's steps
+            if t == first_done[e]:   # done step: the state is the next episode's, the costs not
+                if traj.robot_cost_out[t, e] or traj.box_cost_out[t, e]:
+                    counts[e, [0, 2]] += 1
+                continue
+            r_in, b_in = bool(traj.robot_inside[t, e]), bool(traj.box_inside[t, e])
+            if r_in and b_in:
+                continue
+            counts[e, 0] += 1
+            k = int(traj.seq_index[t, e])
+            prev = C[e, k - 1] if k >= 1 else None
+            r_ok = r_in or (prev is not None and edge_distances(traj.base_xy[t, e], prev).max() <= 0)
+            b_ok = b_in or (prev is not None and edge_distances(traj.box_xy[t, e], prev).max() <= 0)
+            counts[e, 1 if (r_ok and b_ok) else 2] += 1
+    return counts
+
+
+def summarize(counts, arrived, success, groups: dict) -> list[dict]:
+    """One row per named boolean mask of ``groups``: trials, success, arrived-but-outside, and
+    of those the trials whose every outside step is a hand-off step."""
+    rows = []
+    for name, m in groups.items():
+        m = np.asarray(m, bool)
+        lost = m & arrived & ~success
+        only = lost & (counts[:, 2] == 0)
+        rows.append({"group": name, "trials": int(m.sum()),
+                     "success_pct": 100.0 * float(success[m].mean()) if m.any() else 0.0,
+                     "arrived_outside_pct": 100.0 * float(lost.sum()) / max(int(m.sum()), 1),
+                     "handoff_only": int(only.sum()), "handoff_steps": int(counts[lost, 1].sum()),
+                     "exit_steps": int(counts[lost, 2].sum()),
+                     "success_if_handoff_counted_pct":
+                         100.0 * float((success | only)[m].mean()) if m.any() else 0.0})
+    return rows
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, allow_abbrev=False,
+                                formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--checkpoint", required=True, help="policy file, checkpoint or run folder")
+    p.add_argument("--trials", type=int, default=36, help="Table XI trials a cell (0: none)")
+    p.add_argument("--sizes", type=float, nargs="+", default=[0.3, 0.4, 0.5])
+    p.add_argument("--levels", type=int, nargs="+", default=[1, 2], choices=[1, 2])
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--missions", nargs="*", default=[], help="mission names or files")
+    p.add_argument("--repeats", type=int, default=4, help="envs a mission")
+    p.add_argument("--episode-s", type=float, default=None,
+                   help="horizon [s] (default: Table XI's 20 s and each mission's own)")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--out", required=True)
+    args = p.parse_args(argv)
+    if not 0 <= args.trials <= 10000:
+        raise SystemExit(f"--trials {args.trials}: allowed range [0, 10000]")
+    if not 1 <= args.repeats <= 4096:
+        raise SystemExit(f"--repeats {args.repeats}: allowed range [1, 4096]")
+    if args.trials == 0 and not args.missions:
+        raise SystemExit("--trials 0 and no --missions: nothing to probe")
+    from corridorpush.env import quiet_warp
+    quiet_warp()
+    from corridorpush.evaluation import harness
+    from corridorpush.evaluation.missions import load_mission, run_mission
+    policy = harness.checkpoint_policy(args.checkpoint, args.device)
+    rows = []
+    if args.trials:
+        res = harness.evaluate(policy, harness.checkpoint_eval_config(args.checkpoint),
+                               sizes=tuple(args.sizes), levels=tuple(args.levels),
+                               trials=args.trials, device=args.device, seed=args.seed,
+                               episode_s=args.episode_s)
+        ts, out, tr = res.trials, res.outcomes, res.trajectories
+        c = classify_outside(tr, ts.corridors)
+        assert (c[:, 0] == out.violation_steps).all()      # the metrics' own outside steps
+        groups = {f"Table XI L{lv}, {'one corridor' if k == 1 else 'two corridors'}":
+                  (ts.level == lv) & (ts.seq_len == k) for lv in (1, 2) for k in (1, 2)}
+        groups["Table XI, all"] = np.ones(len(ts), bool)
+        rows += summarize(c, out.arrived, out.success, groups)
+    base = harness.checkpoint_config(args.checkpoint)
+    for name in args.missions:
+        m = load_mission(name)
+        r = run_mission(m, policy, base, device=args.device, seed=args.seed,
+                        repeats=args.repeats, episode_s=args.episode_s)
+        tr, out = r.trajectories, r.outcomes
+        chain = np.repeat(r.plan.corridors[None], args.repeats, 0)
+        c = classify_outside(tr, chain)
+        assert (c[:, 0] == out.violation_steps).all()
+        rows += summarize(c, out.arrived, out.success, {f"mission {m.name}": np.ones(len(c), bool)})
+    outdir = Path(args.out)
+    outdir.mkdir(parents=True, exist_ok=True)
+    meta = {"checkpoint": str(args.checkpoint), "trials_per_cell": args.trials,
+            "sizes": args.sizes, "levels": args.levels,
+            "seed": args.seed, "missions": args.missions, "repeats": args.repeats,
+            "episode_s": args.episode_s, "device": args.device}
+    (outdir / "handoff.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+    lines = ["| trials | n | success [%] | arrived but outside [%] | of them only at hand-offs | "
+             "hand-off / exit steps | success counting hand-offs [%] |",
+             "|---|---:|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        lines.append(f"| {r['group']} | {r['trials']} | {r['success_pct']:.1f} | "
+                     f"{r['arrived_outside_pct']:.1f} | {r['handoff_only']} | "
+                     f"{r['handoff_steps']} / {r['exit_steps']} | "
+                     f"{r['success_if_handoff_counted_pct']:.1f} |")
+    (outdir / "handoff.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines), file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
