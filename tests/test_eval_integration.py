@@ -6,6 +6,7 @@ Both runs use 4 envs so MuJoCo Warp compiles its per-world-count kernel once."""
 import json
 
 import numpy as np
+import torch
 import pytest
 
 pytest.importorskip("corridorpush.sim")
@@ -105,8 +106,16 @@ def test_evaluate_an_export_beside_its_checkpoint(tmp_path):
     assert np.abs(ref.base_xy[-1] - ref.base_xy[0]).max() > 0.05     # the robot walked
     onnx = harness.checkpoint_policy(out / "policy.onnx")
     if onnx.backend == "onnx":                   # onnxruntime installed ([dev] has it)
+        # ONNX Runtime sums in another order: actions agree to float32 rounding (1.7e-5 on
+        # actions of up to 19 seen), and a rollout follows the checkpoint's until contact
+        # dynamics amplify the difference (iteration 3800 on CPU: 8e-7 m after 0.6 s, 8e-4 m
+        # after 0.9 s; iteration 1594: 1.5e-6 m after 1 s), so the rollout is compared over
+        # its first half second
+        x = torch.randn(64, 690, generator=torch.Generator().manual_seed(0)) * 2
+        a_ref, a_onnx = harness.checkpoint_policy(ckpt)(x), onnx(x)
+        assert (a_onnx - a_ref).abs().max() <= 1e-5 * max(1.0, float(a_ref.abs().max()))
         got = harness.evaluate(onnx, ecfg, **kw).trajectories
-        assert np.allclose(got.base_xy, ref.base_xy, atol=1e-3)   # 1.5e-6 m seen (CPU)
+        assert np.allclose(got.base_xy[:25], ref.base_xy[:25], atol=1e-5)
     res = cli.main(["play", "--mission", "straight_gap", "--checkpoint", f"exp={out}",
                     "--episode-s", "1", "--out", str(tmp_path / "play")])
     assert (tmp_path / "play" / "straight_gap_exp.png").is_file() and res == 0
