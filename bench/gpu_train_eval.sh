@@ -181,8 +181,8 @@ PY
 # for each). RUN_SETS="- sim.corridor.corner_fraction=0.2 train.entropy_coef=0.005,train.gamma=0.99"
 # gives new runs their own --set overrides, one entry a run ("-": none; k=v pairs joined by
 # commas, so a value holding a comma goes in SETS, which every new run gets): one change a run,
-# side by side on the same GPU share. With more than one run each run's policy file travels inside its snapshots tarball
-# (8 files come back; with three runs SNAPSHOTS=2 keeps what comes back under the 64 MiB a call
+# side by side on the same GPU share. With more than one run each run's policy file travels
+# inside its snapshots tarball (8 files come back; with three runs SNAPSHOTS=2 keeps what comes back under the 64 MiB a call
 # returns: a learner checkpoint is 12 MB, a snapshot 2 MB, a policy file 4 MB).
 presets=($PRESET); names=(${RUN_NAMES:-${RUN_NAME:-$PRESET}}); n_runs=${#presets[@]}
 seeds=(${RESUME_FROMS:-}); [ ${#seeds[@]} -eq 0 ] && for p in "${presets[@]}"; do seeds+=("${RESUME_FROM:--}"); done

@@ -34,33 +34,29 @@ def classify_outside(traj, corridors) -> np.ndarray:
     """(N, 3) int counts per env: steps outside the active corridor (as
     :func:`corridorpush.evaluation.metrics.score` counts them), of them hand-off steps, exit
     steps. ``traj``: a :class:`~corridorpush.evaluation.metrics.Trajectories` (or any object with
-    its ``robot_inside``, ``box_inside``, ``robot_cost_out``, ``box_cost_out``, ``done`` (T, N),
-    ``seq_index`` (T, N), ``base_xy``, ``box_xy`` (T, N, 2) [m]); ``corridors`` (N, K, 4, 2) each
-    env's chain (CCW vertices)."""
-    from corridorpush.evaluation.planner import edge_distances
-    T, n = np.shape(traj.robot_inside)
+    its ``robot_inside``, ``box_inside``, ``robot_cost_out``, ``box_cost_out``, ``done``,
+    ``seq_index`` (T, N) and ``base_xy``, ``box_xy`` (T, N, 2) [m]); ``corridors`` (N, K, 4, 2)
+    each env's chain (CCW vertices)."""
+    from corridorpush.evaluation.metrics import step_masks
+    from corridorpush.evaluation.planner import points_inside
+    _, state_ok, outside = step_masks(traj)
+    T, n = outside.shape
     C = np.asarray(corridors, dtype=np.float64)
     if C.ndim != 4 or C.shape[0] != n or C.shape[2:] != (4, 2):
         raise ValueError(f"corridors must be (N={n}, K, 4, 2), got {C.shape}")
-    done = np.asarray(traj.done, bool)
-    first_done = np.where(done.any(axis=0), done.argmax(axis=0), T)
-    counts = np.zeros((n, 3), dtype=np.int64)
+    prev = np.asarray(traj.seq_index) - 1          # the corridor active before the current one
+    in_prev = np.zeros((T, n), dtype=bool)         # robot and box each in the active or that one
     for e in range(n):
-        for t in range(min(int(first_done[e]), T - 1) + 1):      # the trial's steps
-            if t == first_done[e]:   # done step: the state is the next episode's, the costs not
-                if traj.robot_cost_out[t, e] or traj.box_cost_out[t, e]:
-                    counts[e, [0, 2]] += 1
-                continue
-            r_in, b_in = bool(traj.robot_inside[t, e]), bool(traj.box_inside[t, e])
-            if r_in and b_in:
-                continue
-            counts[e, 0] += 1
-            k = int(traj.seq_index[t, e])
-            prev = C[e, k - 1] if k >= 1 else None
-            r_ok = r_in or (prev is not None and edge_distances(traj.base_xy[t, e], prev).max() <= 0)
-            b_ok = b_in or (prev is not None and edge_distances(traj.box_xy[t, e], prev).max() <= 0)
-            counts[e, 1 if (r_ok and b_ok) else 2] += 1
-    return counts
+        for k in range(C.shape[1]):
+            at = prev[:, e] == k
+            if at.any():
+                in_prev[at, e] = ((traj.robot_inside[at, e]
+                                   | points_inside(traj.base_xy[at, e], C[e, k]))
+                                  & (traj.box_inside[at, e]
+                                     | points_inside(traj.box_xy[at, e], C[e, k])))
+    handoff = outside & state_ok & in_prev         # a done step's state is the next episode's
+    return np.stack([outside.sum(axis=0), handoff.sum(axis=0),
+                     (outside & ~handoff).sum(axis=0)], axis=1).astype(np.int64)
 
 
 def summarize(counts, arrived, success, groups: dict) -> list[dict]:

@@ -199,8 +199,8 @@ def reset_corridor(
         u3 = wp.randf(state)
         seq_len_out[env] = store_corner_task(env, u1, u2, u3, m, half, corner_stance,
                                              xy(base_pos[env]), xy(box_pos[env]), final_goal,
-                                             corridor_out,
-                                             local_goal_out, seq_vertices_out, seq_goals_out)
+                                             corridor_out, local_goal_out, seq_vertices_out,
+                                             seq_goals_out)
         return
     u_mix = wp.randf(state)
     u_angle = wp.randf(state)

@@ -27,15 +27,22 @@ def ccw_convex(quad):
     return bool((cross > 0).all())
 
 
-@pytest.fixture(scope="module")
-def sim():
+def corner_sim(**corridor):
+    """N envs on flat ground, every reset a corner task; ``corridor`` overrides CorridorConfig."""
     cfg = SimConfig()
     cfg.terrain.kind = "flat"
     cfg.rand = RandomizationConfig.off()
     cfg.corridor.corner_fraction = 1.0
+    for k, v in corridor.items():
+        setattr(cfg.corridor, k, v)
     s = cp.Sim(cfg, num_envs=N, device="cpu", seed=5)
     s.reset()
     return s
+
+
+@pytest.fixture(scope="module")
+def sim():
+    return corner_sim()
 
 
 def test_corner_tasks_are_two_perpendicular_corridors(sim):
@@ -94,13 +101,7 @@ def test_corner_fraction_range_checked():
 def test_corner_stance_sets_the_room_behind_the_turn(stance):
     """corridor.corner_stance: the second corridor reaches half the box + stance + the margin
     behind the turn (along the first push direction), so a small stance trains tight hand-offs."""
-    cfg = SimConfig()
-    cfg.terrain.kind = "flat"
-    cfg.rand = RandomizationConfig.off()
-    cfg.corridor.corner_fraction = 1.0
-    cfg.corridor.corner_stance = stance
-    s = cp.Sim(cfg, num_envs=N, device="cpu", seed=5)
-    s.reset()
+    s = corner_sim(corner_stance=stance)
     sv, sg = s.task.arrays.seq_vertices.numpy(), s.task.arrays.seq_goals.numpy()
     lo, hi = s.task.arrays.margin_range.numpy()
     box = s.state.box_pos[:, :2].numpy()

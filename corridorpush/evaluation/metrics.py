@@ -217,6 +217,22 @@ def check_arrival_tolerance(arrival_tolerance: float) -> float:
     return float(arrival_tolerance)
 
 
+def step_masks(traj: Trajectories) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(in_trial, state_ok, outside)``, each (T, N) bool: the steps of each trial (up to its
+    first done step), the steps whose state views are the trial's (before that step), and the
+    trial's steps outside the active corridor (rules in the module docstring)."""
+    done = np.asarray(traj.done, dtype=bool)
+    T = done.shape[0]
+    t_idx = np.arange(T)[:, None]                                    # (T, 1)
+    first_done = np.where(done.any(axis=0), done.argmax(axis=0), T)  # (N,) T where never done
+    in_trial = t_idx <= np.minimum(first_done, T - 1)[None, :]       # steps of the trial
+    state_ok = t_idx < first_done[None, :]                           # state views are valid
+    inside_view = traj.robot_inside & traj.box_inside
+    inside_cost = ~traj.robot_cost_out & ~traj.box_cost_out
+    inside = np.where(state_ok, inside_view, inside_cost)
+    return in_trial, state_ok, in_trial & ~inside
+
+
 def score(traj: Trajectories, final_goal, arrival_tolerance: float = 0.25) -> Outcomes:
     """Per-trial outcomes from recorded arrays (rules in the module docstring).
     ``final_goal`` (N, 2) [m]; ``arrival_tolerance`` [m]."""
@@ -225,11 +241,7 @@ def score(traj: Trajectories, final_goal, arrival_tolerance: float = 0.25) -> Ou
     T, N = traj.steps, traj.num_envs
     if goal.shape != (N, 2):
         raise ValueError(f"final_goal must have shape ({N}, 2), got {goal.shape}")
-    t_idx = np.arange(T)[:, None]                                    # (T, 1)
-    any_done = traj.done.any(axis=0)
-    first_done = np.where(any_done, traj.done.argmax(axis=0), T)     # (N,) T where never done
-    in_trial = t_idx <= np.minimum(first_done, T - 1)[None, :]       # steps of the trial
-    state_ok = t_idx < first_done[None, :]                           # state views are valid
+    in_trial, state_ok, outside = step_masks(traj)
 
     dist = np.linalg.norm(traj.box_xy.astype(np.float64) - goal[None], axis=-1)   # (T, N)
     at_goal = state_ok & (dist <= arrival_tolerance)
@@ -237,13 +249,9 @@ def score(traj: Trajectories, final_goal, arrival_tolerance: float = 0.25) -> Ou
     first = np.where(arrived, at_goal.argmax(axis=0), -1)
     t_arr = np.where(arrived, (first + 1) * traj.dt, np.nan)
 
-    inside_view = traj.robot_inside & traj.box_inside
-    inside_cost = ~traj.robot_cost_out & ~traj.box_cost_out
-    inside = np.where(state_ok, inside_view, inside_cost)
-    outside = in_trial & ~inside
     viol = outside.sum(axis=0)
 
-    last_ok = np.minimum(first_done, T) - 1                          # last valid state step
+    last_ok = state_ok.sum(axis=0) - 1                               # last valid state step
     has_ok = last_ok >= 0
     final_dist = np.where(has_ok, dist[np.maximum(last_ok, 0), np.arange(N)], np.inf)
     seq = np.where(state_ok, traj.seq_index, -1).max(axis=0)
