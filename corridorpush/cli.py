@@ -1,4 +1,5 @@
-"""``corridorpush`` command line: train | evaluate | play | export | sim2sim | curve | bench.
+"""``corridorpush`` command line: train | evaluate | play | export | sim2sim | curve | report |
+bench.
 
 Each subcommand lives with its stage (learn/, evaluation/, deploy/); this module only dispatches.
 ``python -m corridorpush <command> --help`` shows each command's options.
@@ -52,7 +53,8 @@ def _run_bench(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     from .deploy.cli import add_export_parser, add_sim2sim_parser, run_export, run_sim2sim
     from .evaluation.cli import (add_curve_parser, add_evaluate_parser, add_play_parser,
-                                  run_curve, run_evaluate, run_play)
+                                  add_report_parser, run_curve, run_evaluate, run_play,
+                                  run_report)
     from .learn.cli import add_train_parser, run_train
 
     parser = argparse.ArgumentParser(
@@ -64,7 +66,7 @@ def build_parser() -> argparse.ArgumentParser:
     for add, run in ((add_train_parser, run_train), (add_evaluate_parser, run_evaluate),
                      (add_play_parser, run_play), (add_export_parser, run_export),
                      (add_sim2sim_parser, run_sim2sim), (add_curve_parser, run_curve),
-                     (_add_bench_parser, _run_bench)):
+                     (add_report_parser, run_report), (_add_bench_parser, _run_bench)):
         add(sub).set_defaults(_run=run)
     return parser
 

@@ -3,6 +3,7 @@ against the Sim-shaped stand-in."""
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -198,6 +199,41 @@ def test_goal_angles_and_angle_table_hand_worked():
                            bins=(0, 90, 45))
 
 
+def test_distance_and_box_size_tables_hand_worked():
+    import types
+
+    from corridorpush.evaluation import report
+    # box at the origin; goals 1.5, 2.5, 4.0 (the last bin holds its upper edge) and 3.2 m away
+    goal = np.array([[1.5, 0.0], [0.0, 2.5], [-4.0, 0.0], [0.0, -3.2]])
+    trials = types.SimpleNamespace(robot_pose=np.tile([-1.5, 0.0, 0.0], (4, 1)),
+                                   box_pos=np.zeros((4, 2)), goal=goal)
+    np.testing.assert_allclose(report.goal_distances(trials), [1.5, 2.5, 4.0, 3.2], atol=1e-12)
+    out = types.SimpleNamespace(arrived=np.array([True, True, True, False]),
+                                success=np.array([True, True, False, False]),
+                                first_arrival_time=np.array([3.0, 5.0, 9.0, np.nan]))
+    sizes = np.array([[0.25] * 3, [0.5] * 3, [0.55] * 3, [0.6] * 3])
+    res = types.SimpleNamespace(trials=trials, outcomes=out,
+                                trajectories=types.SimpleNamespace(box_size0=sizes))
+    dist = report.distance_table({"m": res})
+    assert "**By goal distance**" in dist and "| Box->goal (m) | m |" in dist
+    assert "| 1.0-2.0 | 100.0 / 100.0 / 3.00 (1) |" in dist
+    assert "| 2.0-3.0 | 100.0 / 100.0 / 5.00 (1) |" in dist
+    assert "| 3.0-4.0 | 50.0 / 0.0 / 9.00 (2) |" in dist
+    box = report.box_size_table({"m": res})
+    assert "| 0.20-0.33 | 100.0 / 100.0 / 3.00 (1) |" in box
+    assert "| 0.33-0.47 | - |" in box
+    assert "| 0.47-0.60 | 66.7 / 33.3 / 7.00 (3) |" in box
+    # no box sizes recorded: no box-size table, the others still written
+    bare = types.SimpleNamespace(trials=trials, outcomes=out,
+                                 trajectories=types.SimpleNamespace(box_size0=None))
+    assert report.box_size_table({"m": bare}) is None
+    text = report.breakdowns({"m": bare})
+    assert "**By goal angle**" in text and "**By goal distance**" in text \
+        and "box size" not in text
+    with pytest.raises(ValueError, match="bins"):
+        report.breakdown_table({"m": res}, {"m": [1.0] * 4}, (2.0,), "x", "X")
+
+
 def _fake_checkpoint(path, cfg):
     """A checkpoint in the learner's format (learn/checkpoint.py REQUIRED_KEYS), fresh weights."""
     import torch
@@ -275,3 +311,28 @@ def test_protocol_knobs_change_one_thing_at_a_time():
         protocol.make_trials((0.4,), (1,), 4, corridor_axis="diagonal")
     with pytest.raises(ValueError, match="goal_bearing"):
         protocol.make_trials((0.4,), (1,), 4, goal_bearing=4.0)
+
+
+def test_report_command_tabulates_a_saved_evaluation_again(tmp_path):
+    """`corridorpush report` on session 29's saved evaluation (1 296 trials) writes the table that
+    `evaluate` wrote then, word for word, followed by the distance and box-size breakdowns, whose
+    bins hold every trial once."""
+    import re
+
+    from corridorpush.cli import run
+    sample = Path(__file__).resolve().parents[1] / "docs" / "sample_eval"
+    out = tmp_path / "again.md"
+    assert run(["report", str(sample / "results_s29.json.gz"), "--compare-paper",
+                "--out", str(out)]) == 0
+    text = out.read_text()
+    assert text.startswith((sample / "table_s29.md").read_text())
+    for head in ("**By goal distance**", "**By box size**"):
+        part = text.split(head)[1].split("**By")[0]
+        counts = [int(c) for c in re.findall(r"\((\d+)\) \|", part)]
+        assert len(counts) == 3 and sum(counts) == 1296
+    with pytest.raises(ValueError, match="results = .*no such file"):
+        run(["report", str(tmp_path / "missing.json")])
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"cells": []}')
+    with pytest.raises(ValueError, match="not a results file"):
+        run(["report", str(bad)])

@@ -220,6 +220,32 @@ def run_curve(args) -> Path:
     return path
 
 
+def add_report_parser(sub) -> argparse.ArgumentParser:
+    p = sub.add_parser("report", help="Table XI and its breakdowns again from a saved "
+                                      "results.json(.gz), without re-running", allow_abbrev=False)
+    p.add_argument("results", help="results.json or results.json.gz of `corridorpush evaluate`")
+    p.add_argument("--out", default=None,
+                   help="Markdown file to write (default: print only)")
+    p.add_argument("--compare-paper", action="store_true",
+                   help="print the paper's Table XI numbers beside ours")
+    p.set_defaults(func=run_report)
+    return p
+
+
+def run_report(args) -> str:
+    """Table XI (``report.markdown_table``) and the goal-angle, distance and box-size
+    breakdowns of a saved evaluation; printed, and written to ``--out`` when given."""
+    models = report.load_results(args.results)
+    text = report.markdown_table({k: r.cells for k, r in models.items()}, args.compare_paper) \
+        + "\n" + report.breakdowns(models)
+    if args.out:
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(text)
+    print(text)
+    return text
+
+
 def main(argv=None) -> int:
     """The ``corridorpush`` command line (``python -m corridorpush.evaluation.cli ...``)."""
     from ..cli import main as _main

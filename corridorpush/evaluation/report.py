@@ -111,20 +111,36 @@ def goal_angles(trials) -> np.ndarray:
     return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
 
 
-def angle_table(models: dict, bins=ANGLE_BINS) -> str:
-    """Markdown: arrival, success and mean first-arrival time of every model by goal angle
-    (``goal_angles``), all cells pooled; ``models``: {name: harness.EvalResults}."""
+DISTANCE_BINS = (1.0, 2.0, 3.0, 4.0)
+"""Edges [m] of the box->goal distance breakdown (Table XI draws U[1, 4] m)."""
+BOX_SIZE_BINS = (0.2, 1 / 3, 7 / 15, 0.6)
+"""Edges [m] of the box-size breakdown: thirds of Table VIII's 0.2-0.6 m."""
+
+
+def goal_distances(trials) -> np.ndarray:
+    """(N,) planar box->goal distance [m] of each trial (protocol.TrialSet) at its start."""
+    v = np.asarray(trials.goal, float) - np.asarray(trials.box_pos, float)
+    return np.linalg.norm(v, axis=1)
+
+
+def breakdown_table(models: dict, values: dict, bins, title: str, column: str,
+                    digits: int = 0, note: str = "") -> str:
+    """Markdown: arrival, success and mean first-arrival time of every model in bins of a per-trial
+    quantity, all cells pooled. ``models``: {name: harness.EvalResults}; ``values``: {name: (N,)
+    the quantity of that model's trials}; ``bins``: rising edges (the last bin holds its upper
+    edge); ``title``: what the head names ("**By <title>**"), ``note`` before "all cells" in its
+    brackets; ``column``: the first column's head, e.g. "Angle (deg)"; ``digits``: of the bin
+    edges."""
     edges = np.asarray(bins, float)
-    if edges.ndim != 1 or len(edges) < 2 or np.any(np.diff(edges) <= 0) or edges[0] < 0 \
-            or edges[-1] > 180:
-        raise ValueError(f"angle_table: bins = {list(bins)} must rise within [0, 180] deg")
-    lines = ["**By goal angle** (robot->box vs box->goal direction, all cells; entries: "
-             "arrival % / success % / first arrival s, trials)\n",
-             "| Angle (deg) | " + " | ".join(models) + " |", "|" + "---|" * (len(models) + 1)]
+    if edges.ndim != 1 or len(edges) < 2 or np.any(np.diff(edges) <= 0):
+        raise ValueError(f"breakdown_table: bins = {list(bins)} must be at least two rising edges")
+    lines = [f"**By {title}** ({note}all cells; entries: arrival % / success % / first arrival "
+             "s, trials)\n", f"| {column} | " + " | ".join(models) + " |",
+             "|" + "---|" * (len(models) + 1)]
     for k, (lo, hi) in enumerate(zip(edges[:-1], edges[1:])):
-        row = [f"{lo:g}-{hi:g}"]
-        for res in models.values():
-            a, o = goal_angles(res.trials), res.outcomes
+        row = [f"{lo:.{digits}f}-{hi:.{digits}f}"]
+        for name, res in models.items():
+            a, o = np.asarray(values[name], float), res.outcomes
             m = (a >= lo) & ((a < hi) | ((k == len(edges) - 2) & (a <= hi)))
             if not m.any():
                 row.append("-")
@@ -135,6 +151,43 @@ def angle_table(models: dict, bins=ANGLE_BINS) -> str:
                        f" / {_fmt(float(t.mean()) if len(t) else None, 2)} ({int(m.sum())})")
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines) + "\n"
+
+
+def angle_table(models: dict, bins=ANGLE_BINS) -> str:
+    """Markdown: arrival, success and mean first-arrival time of every model by goal angle
+    (``goal_angles``), all cells pooled; ``models``: {name: harness.EvalResults}."""
+    edges = np.asarray(bins, float)
+    if edges.ndim != 1 or len(edges) < 2 or np.any(np.diff(edges) <= 0) or edges[0] < 0 \
+            or edges[-1] > 180:
+        raise ValueError(f"angle_table: bins = {list(bins)} must rise within [0, 180] deg")
+    return breakdown_table(models, {k: goal_angles(r.trials) for k, r in models.items()}, bins,
+                           "goal angle", "Angle (deg)",
+                           note="robot->box vs box->goal direction, ")
+
+
+def distance_table(models: dict, bins=DISTANCE_BINS) -> str:
+    """``breakdown_table`` by the box->goal distance (``goal_distances``) [m]."""
+    return breakdown_table(models, {k: goal_distances(r.trials) for k, r in models.items()},
+                           bins, "goal distance", "Box->goal (m)", 1)
+
+
+def box_size_table(models: dict, bins=BOX_SIZE_BINS) -> str | None:
+    """``breakdown_table`` by the box's edge length [m] (the first of its three sizes); None when
+    a model's results hold no box sizes."""
+    sizes = {}
+    for k, r in models.items():
+        b = getattr(r.trajectories, "box_size0", None)
+        if b is None:
+            return None
+        b = np.asarray(b, float)
+        sizes[k] = b.reshape(b.shape[0], -1)[:, 0]
+    return breakdown_table(models, sizes, bins, "box size", "Box edge (m)", 2)
+
+
+def breakdowns(models: dict) -> str:
+    """The goal-angle, box->goal distance and box-size breakdowns, one after another."""
+    parts = [angle_table(models), distance_table(models), box_size_table(models)]
+    return "\n".join(p for p in parts if p is not None)
 
 
 def _py(x):
@@ -175,6 +228,45 @@ def results_json(models: dict, extra_meta: dict | None = None) -> dict:
                            for name, r in models.items()}})
 
 
+def load_results(path: str | Path) -> dict:
+    """The models of a ``results.json`` (or ``.json.gz``) that ``write_reports`` wrote, as
+    {name: namespace} with ``cells``, ``meta``, ``trials`` (robot_pose (N, 3), box_pos and goal
+    (N, 2) [m]), ``outcomes`` (arrived, success, first_arrival_time [s], NaN where not arrived)
+    and ``trajectories.box_size0`` ((N, 3) [m] or None): what ``markdown_table`` and
+    ``breakdowns`` read, so that a saved evaluation is tabulated again without re-running it."""
+    import gzip
+    from types import SimpleNamespace
+
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"results = {str(path)!r}: no such file (a results.json or .json.gz "
+                         "that `corridorpush evaluate` wrote)")
+    opener = gzip.open if path.suffix == ".gz" else open
+    try:
+        with opener(path, "rt") as f:
+            data = json.load(f)
+        models = data["models"]
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise ValueError(f"results = {str(path)!r}: not a results file of `corridorpush "
+                         f"evaluate` ({type(e).__name__}: {e})") from None
+    out = {}
+    for name, m in models.items():
+        tr = m["trials"]
+        col = lambda k, **kw: np.array([t[k] for t in tr], **kw)     # noqa: E731
+        fa = [np.nan if t["first_arrival_time"] is None else t["first_arrival_time"] for t in tr]
+        sizes = None if any(t.get("box_size") is None for t in tr) else col("box_size", dtype=float)
+        out[name] = SimpleNamespace(
+            cells=m["cells"], meta=m.get("meta", {}),
+            trials=SimpleNamespace(robot_pose=col("robot_pose", dtype=float),
+                                   box_pos=col("box_pos", dtype=float),
+                                   goal=col("goal", dtype=float)),
+            outcomes=SimpleNamespace(arrived=col("arrived", dtype=bool),
+                                     success=col("success", dtype=bool),
+                                     first_arrival_time=np.array(fa, float)),
+            trajectories=SimpleNamespace(box_size0=sizes))
+    return out
+
+
 def write_result_files(out_dir: str | Path | None, stem: str, data,
                        markdown: str | list[str] | None = None) -> dict[str, Path]:
     """``<stem>.json`` (``data`` made JSON-ready: NumPy values as Python ones, NaN and inf as
@@ -195,12 +287,13 @@ def write_result_files(out_dir: str | Path | None, stem: str, data,
 
 def write_reports(out_dir: str | Path, models: dict, compare_paper: bool = False,
                   extra_meta: dict | None = None) -> dict[str, Path]:
-    """Write ``table.md`` (Table XI, then the goal-angle breakdown) and ``results.json`` under
+    """Write ``table.md`` (Table XI, then the breakdowns by goal angle, box->goal distance and box
+    size) and ``results.json`` under
     ``out_dir``; returns their paths."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     table = markdown_table({k: r.cells for k, r in models.items()}, compare_paper)
-    (out / "table.md").write_text(table + "\n" + angle_table(models))
+    (out / "table.md").write_text(table + "\n" + breakdowns(models))
     written = write_result_files(out, "results", results_json(models, extra_meta))
     return {"table": out / "table.md", "json": written["json"]}
 
