@@ -233,11 +233,9 @@ def add_report_parser(sub) -> argparse.ArgumentParser:
 
 
 def run_report(args) -> str:
-    """Table XI (``report.markdown_table``) and the goal-angle, distance and box-size
-    breakdowns of a saved evaluation; printed, and written to ``--out`` when given."""
-    models = report.load_results(args.results)
-    text = report.markdown_table({k: r.cells for k, r in models.items()}, args.compare_paper) \
-        + "\n" + report.breakdowns(models)
+    """``report.table_text`` (Table XI and the goal-angle, distance and box-size breakdowns) of
+    a saved evaluation; printed, and written to ``--out`` when given."""
+    text = report.table_text(report.load_results(args.results), args.compare_paper)
     if args.out:
         out = Path(args.out)
         out.parent.mkdir(parents=True, exist_ok=True)

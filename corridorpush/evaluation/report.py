@@ -190,6 +190,13 @@ def breakdowns(models: dict) -> str:
     return "\n".join(p for p in parts if p is not None)
 
 
+def table_text(models: dict, compare_paper: bool = False) -> str:
+    """``table.md``'s text: Table XI (``markdown_table``), then ``breakdowns``; ``models``:
+    {name: harness.EvalResults or a ``load_results`` entry}."""
+    return markdown_table({k: r.cells for k, r in models.items()}, compare_paper) + "\n" \
+        + breakdowns(models)
+
+
 def _py(x):
     """NumPy scalars / arrays and non-finite floats to JSON-ready values."""
     if isinstance(x, dict):
@@ -252,16 +259,17 @@ def load_results(path: str | Path) -> dict:
     out = {}
     for name, m in models.items():
         tr = m["trials"]
-        col = lambda k, **kw: np.array([t[k] for t in tr], **kw)     # noqa: E731
+
+        def col(key, dtype=float):
+            return np.array([t[key] for t in tr], dtype=dtype)
+
         fa = [np.nan if t["first_arrival_time"] is None else t["first_arrival_time"] for t in tr]
-        sizes = None if any(t.get("box_size") is None for t in tr) else col("box_size", dtype=float)
+        sizes = None if any(t.get("box_size") is None for t in tr) else col("box_size")
         out[name] = SimpleNamespace(
             cells=m["cells"], meta=m.get("meta", {}),
-            trials=SimpleNamespace(robot_pose=col("robot_pose", dtype=float),
-                                   box_pos=col("box_pos", dtype=float),
-                                   goal=col("goal", dtype=float)),
-            outcomes=SimpleNamespace(arrived=col("arrived", dtype=bool),
-                                     success=col("success", dtype=bool),
+            trials=SimpleNamespace(robot_pose=col("robot_pose"), box_pos=col("box_pos"),
+                                   goal=col("goal")),
+            outcomes=SimpleNamespace(arrived=col("arrived", bool), success=col("success", bool),
                                      first_arrival_time=np.array(fa, float)),
             trajectories=SimpleNamespace(box_size0=sizes))
     return out
@@ -287,13 +295,11 @@ def write_result_files(out_dir: str | Path | None, stem: str, data,
 
 def write_reports(out_dir: str | Path, models: dict, compare_paper: bool = False,
                   extra_meta: dict | None = None) -> dict[str, Path]:
-    """Write ``table.md`` (Table XI, then the breakdowns by goal angle, box->goal distance and box
-    size) and ``results.json`` under
-    ``out_dir``; returns their paths."""
+    """Write ``table.md`` (``table_text``: Table XI, then the breakdowns by goal angle, box->goal
+    distance and box size) and ``results.json`` under ``out_dir``; returns their paths."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    table = markdown_table({k: r.cells for k, r in models.items()}, compare_paper)
-    (out / "table.md").write_text(table + "\n" + breakdowns(models))
+    (out / "table.md").write_text(table_text(models, compare_paper))
     written = write_result_files(out, "results", results_json(models, extra_meta))
     return {"table": out / "table.md", "json": written["json"]}
 
