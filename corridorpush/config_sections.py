@@ -283,6 +283,15 @@ class CorridorConfig:
     """Half-angle [rad] of the box->goal direction about the robot->box line. pi (any
     direction) is what Table XI draws; session 1-3 training used pi / 2, and iteration 863
     arrived in 78 % of such tasks but 50 % with any direction (CPU, 32 envs, no pushes)."""
+    goal_behind_fraction: float = 0.0
+    """Share of training resets whose goal lies behind the box: ``|gamma| ~ U[goal_behind_angle,
+    goal_angle]`` instead of ``U[0, goal_angle]``, so that with the defaults the goal is more than
+    135 degrees off the robot->box line in ``0.25 + 0.75 f`` of the resets (0.25 at f = 0, as Table
+    XI draws it). The shipped policy arrives in 58 % of Table XI's trials there and in 92 %
+    within 45 degrees (docs/results.md); f trains more walk rounds. 0 = the uniform draw."""
+    goal_behind_angle: float = 0.75 * math.pi
+    """Lower edge [rad] of ``|gamma|`` for the ``goal_behind_fraction`` resets (135 degrees, the
+    last bin of the evaluation's goal-angle breakdown)."""
     random_axis_fraction: float = 0.5
     """Share of training corridors whose frame is turned by a uniform angle about the box
     instead of following the push direction d (section III-B aligns them with d): the bounding
@@ -335,6 +344,14 @@ class CorridorConfig:
         _check_range("corridor.goal_distance", self.goal_distance, 0.0, 50.0)
         _check_value("corridor.box_bearing", self.box_bearing, 0.0, math.pi)
         _check_value("corridor.goal_angle", self.goal_angle, 0.0, math.pi)
+        _check_value("corridor.goal_behind_fraction", self.goal_behind_fraction, 0.0, 1.0)
+        _check_value("corridor.goal_behind_angle", self.goal_behind_angle, 0.0, math.pi)
+        if self.goal_behind_fraction > 0 and self.goal_behind_angle > self.goal_angle:
+            raise ValueError(
+                f"corridor.goal_behind_angle ({self.goal_behind_angle:.4g} rad) must be <= "
+                f"corridor.goal_angle ({self.goal_angle:.4g} rad) when "
+                f"corridor.goal_behind_fraction > 0 ({self.goal_behind_fraction:g}): "
+                f"behind-the-box goals are drawn in [goal_behind_angle, goal_angle]")
         _check_value("corridor.goal_tolerance", self.goal_tolerance, 0.0, 5.0, lo_open=True)
         _check_value("corridor.curriculum_momentum", self.curriculum_momentum, 0.0, 1.0)
         _check_value("corridor.corner_fraction", self.corner_fraction, 0.0, 1.0)

@@ -6,7 +6,9 @@ Reading of ``CorridorConfig`` (section III-B, section IV-A.2; see docs/task.md):
 * box: at distance ``rho_b ~ U[box_distance]`` [m] from the robot, bearing
   ``psi + beta``, ``beta ~ U[-box_bearing, box_bearing]`` [rad] (world frame);
 * final goal: at distance ``rho_g ~ U[goal_distance]`` [m] from the box, bearing
-  ``atan2(p_box - p_r) + gamma``, ``gamma ~ U[-goal_angle, goal_angle]`` [rad];
+  ``atan2(p_box - p_r) + gamma``, ``gamma ~ U[-goal_angle, goal_angle]`` [rad]; for a share
+  ``goal_behind_fraction`` of the resets (a last draw picks them) ``|gamma| ~ U[goal_behind_angle,
+  goal_angle]`` instead, the sign as drawn: the goal behind the box, where a walk round comes first;
 * sub-goal fraction ``alpha ~ U[0.5 - zeta, 1]`` (zeta from the curriculum scalar
   ``TaskArrays.zeta``), corridor margin ``m ~ U[margin_range[0], margin_range[1]]`` [m].
 
@@ -82,6 +84,8 @@ def sample_spawn(
     goal_distance_lo: float,
     goal_distance_hi: float,
     goal_angle: float,
+    goal_behind_fraction: float,
+    goal_behind_angle: float,
     # Data in:
     rng_counter: wp.array(dtype=int),
     env_mask: wp.array(dtype=int),
@@ -107,7 +111,12 @@ def sample_spawn(
     p_b = polar_offset(p_r, yaw + beta, rho_b)
     # goal: p_g = p_b + rho_g (cos(theta + gamma), sin(theta + gamma)), theta = bearing(p_b - p_r)
     rho_g = uniform_in(wp.randf(state), goal_distance_lo, goal_distance_hi)
-    gamma = uniform_in(wp.randf(state), -goal_angle, goal_angle)
+    u_gamma = wp.randf(state)
+    gamma = uniform_in(u_gamma, -goal_angle, goal_angle)
+    # drawn last, so that goal_behind_fraction = 0 leaves every earlier draw as it was
+    if wp.randf(state) < goal_behind_fraction:
+        s = 2.0 * u_gamma - 1.0   # U[-1, 1): its sign and |s| ~ U[0, 1] are independent
+        gamma = wp.sign(s) * uniform_in(wp.abs(s), goal_behind_angle, goal_angle)
     rb = p_b - p_r
     theta = wp.atan2(rb[1], rb[0])
     p_g = polar_offset(p_b, theta + gamma, rho_g)
@@ -125,7 +134,8 @@ def launch_sample_spawn(cfg: CorridorConfig, seed: int, rng_counter: wp.array, e
         sample_spawn, dim=n,
         inputs=[salted_seed(seed, SALT_SPAWN), float(cfg.box_distance[0]),
                 float(cfg.box_distance[1]), float(cfg.box_bearing), float(cfg.goal_distance[0]),
-                float(cfg.goal_distance[1]), float(cfg.goal_angle), rng_counter, env_mask,
-                task.external],
+                float(cfg.goal_distance[1]), float(cfg.goal_angle),
+                float(cfg.goal_behind_fraction), float(cfg.goal_behind_angle), rng_counter,
+                env_mask, task.external],
         outputs=[task.spawn_robot, task.spawn_box, task.final_goal],
         device=task.spawn_robot.device)

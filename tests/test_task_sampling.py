@@ -148,3 +148,57 @@ def test_salted_seed_wraps_into_int32():
     salts = {task_sampling.SALT_SPAWN, task_sampling.SALT_RESET_CORRIDOR,
              task_sampling.SALT_RESAMPLE_CORRIDOR}
     assert len(salts) == 3
+
+
+def goal_gamma(robot, box, goal):
+    """Box->goal bearing about the robot->box line [rad], wrapped into [-pi, pi)."""
+    rb, bg = box - robot[:, :2], goal - box
+    return wrap(np.arctan2(bg[:, 1], bg[:, 0]) - np.arctan2(rb[:, 1], rb[:, 0]))
+
+
+def test_goal_behind_fraction_draws_the_back_sector():
+    n = 4000
+    robot0, box0, goal0 = spawn(n, np.ones(n))
+    g0 = np.abs(goal_gamma(robot0, box0, goal0))
+    # f = 0 (default): |gamma| ~ U[0, pi], a quarter beyond 135 degrees (binomial, 5 sigma)
+    sd = math.sqrt(0.25 * 0.75 / n)
+    assert abs(np.mean(g0 >= 0.75 * math.pi) - 0.25) < 5 * sd
+    f = 0.6
+    robot, box, goal = spawn(n, np.ones(n), cfg=CorridorConfig(goal_behind_fraction=f))
+    # the robot, box and goal distance draws come before the new one: all unchanged
+    np.testing.assert_array_equal(robot, robot0)
+    np.testing.assert_array_equal(box, box0)
+    np.testing.assert_allclose(np.linalg.norm(goal - box, axis=1),
+                               np.linalg.norm(goal0 - box0, axis=1), atol=TOL)
+    g = goal_gamma(robot, box, goal)
+    back = np.abs(g) >= 0.75 * math.pi - TOL
+    p = 0.25 + 0.75 * f
+    assert abs(back.mean() - p) < 5 * math.sqrt(p * (1 - p) / n)
+    # a redrawn gamma keeps the sign of the uniform one and maps |2u - 1| onto [135, 180] deg:
+    # (so almost every redrawn env moves, in the back sector already or not): the envs that
+    # changed, a share f of them, are all back-sector ones, on both sides equally often
+    changed = np.abs(wrap(g - goal_gamma(robot0, box0, goal0))) > 1e-4
+    assert np.all(back[changed])
+    assert abs(changed.mean() - f) < 5 * math.sqrt(f * (1 - f) / n)
+    g0_signed = goal_gamma(robot0, box0, goal0)
+    np.testing.assert_array_equal(np.sign(g[changed]), np.sign(g0_signed[changed]))
+    assert abs(np.mean(g[back] > 0) - 0.5) < 5 * math.sqrt(0.25 / back.sum())
+    # within the back sector |gamma| is uniform on [135, 180] deg: mean 157.5 deg
+    gb = np.abs(g[back])
+    assert abs(gb.mean() - 0.875 * math.pi) < 5 * (0.25 * math.pi) / math.sqrt(12 * back.sum())
+    # f = 1: every goal behind the box
+    robot, box, goal = spawn(n, np.ones(n), cfg=CorridorConfig(goal_behind_fraction=1.0))
+    assert np.all(np.abs(goal_gamma(robot, box, goal)) >= 0.75 * math.pi - TOL)
+
+
+def test_goal_behind_config_checked():
+    import pytest
+    with pytest.raises(ValueError, match=r"corridor.goal_behind_fraction = 1.5 .*\[0.0, 1.0\]"):
+        CorridorConfig(goal_behind_fraction=1.5).validate()
+    with pytest.raises(ValueError, match=r"corridor.goal_behind_angle = -0.1"):
+        CorridorConfig(goal_behind_angle=-0.1).validate()
+    with pytest.raises(ValueError,
+                       match="corridor.goal_behind_angle .* must be <= corridor.goal_angle"):
+        CorridorConfig(goal_angle=math.pi / 2, goal_behind_fraction=0.3).validate()
+    # without behind-the-box resets the angle is unused: a narrow goal_angle stays allowed
+    CorridorConfig(goal_angle=math.pi / 2).validate()
