@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import pytest
 import warp as wp
 
 wp.config.quiet = True
@@ -71,6 +72,12 @@ def wrap(a):
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
+def goal_gamma(robot, box, goal):
+    """Box->goal bearing about the robot->box line [rad], wrapped into [-pi, pi)."""
+    rb, bg = box - robot[:, :2], goal - box
+    return wrap(np.arctan2(bg[:, 1], bg[:, 0]) - np.arctan2(rb[:, 1], rb[:, 0]))
+
+
 def spawn(n, mask, external=None, counter=0, seed=0, cfg=None):
     task = allocate_task_arrays(n, 2, 1, 19, 5, DEV)
     if external is not None:
@@ -98,8 +105,7 @@ def test_spawn_follows_config():
     bg = goal - box
     rho_g = np.linalg.norm(bg, axis=1)
     assert rho_g.min() >= 1.0 - TOL and rho_g.max() <= 4.0 + TOL
-    gamma = wrap(np.arctan2(bg[:, 1], bg[:, 0]) - np.arctan2(rb[:, 1], rb[:, 0]))
-    assert np.abs(gamma).max() <= math.pi / 6 + TOL
+    assert np.abs(goal_gamma(robot, box, goal)).max() <= math.pi / 6 + TOL
     # uniform draws: means within 5 standard errors (U[a, b]: mean (a+b)/2, std (b-a)/sqrt 12)
     se = 1 / math.sqrt(12 * n)
     assert abs(yaw.mean()) < 5 * 2 * math.pi * se
@@ -150,19 +156,13 @@ def test_salted_seed_wraps_into_int32():
     assert len(salts) == 3
 
 
-def goal_gamma(robot, box, goal):
-    """Box->goal bearing about the robot->box line [rad], wrapped into [-pi, pi)."""
-    rb, bg = box - robot[:, :2], goal - box
-    return wrap(np.arctan2(bg[:, 1], bg[:, 0]) - np.arctan2(rb[:, 1], rb[:, 0]))
-
-
 def test_goal_behind_fraction_draws_the_back_sector():
     n = 4000
     robot0, box0, goal0 = spawn(n, np.ones(n))
-    g0 = np.abs(goal_gamma(robot0, box0, goal0))
+    g0 = goal_gamma(robot0, box0, goal0)
     # f = 0 (default): |gamma| ~ U[0, pi], a quarter beyond 135 degrees (binomial, 5 sigma)
     sd = math.sqrt(0.25 * 0.75 / n)
-    assert abs(np.mean(g0 >= 0.75 * math.pi) - 0.25) < 5 * sd
+    assert abs(np.mean(np.abs(g0) >= 0.75 * math.pi) - 0.25) < 5 * sd
     f = 0.6
     robot, box, goal = spawn(n, np.ones(n), cfg=CorridorConfig(goal_behind_fraction=f))
     # the robot, box and goal distance draws come before the new one: all unchanged
@@ -177,11 +177,10 @@ def test_goal_behind_fraction_draws_the_back_sector():
     # a redrawn gamma keeps the sign of the uniform one and maps |2u - 1| onto [135, 180] deg:
     # (so almost every redrawn env moves, in the back sector already or not): the envs that
     # changed, a share f of them, are all back-sector ones, on both sides equally often
-    changed = np.abs(wrap(g - goal_gamma(robot0, box0, goal0))) > 1e-4
+    changed = np.abs(wrap(g - g0)) > 1e-4
     assert np.all(back[changed])
     assert abs(changed.mean() - f) < 5 * math.sqrt(f * (1 - f) / n)
-    g0_signed = goal_gamma(robot0, box0, goal0)
-    np.testing.assert_array_equal(np.sign(g[changed]), np.sign(g0_signed[changed]))
+    np.testing.assert_array_equal(np.sign(g[changed]), np.sign(g0[changed]))
     assert abs(np.mean(g[back] > 0) - 0.5) < 5 * math.sqrt(0.25 / back.sum())
     # within the back sector |gamma| is uniform on [135, 180] deg: mean 157.5 deg
     gb = np.abs(g[back])
@@ -192,7 +191,6 @@ def test_goal_behind_fraction_draws_the_back_sector():
 
 
 def test_goal_behind_config_checked():
-    import pytest
     with pytest.raises(ValueError, match=r"corridor.goal_behind_fraction = 1.5 .*\[0.0, 1.0\]"):
         CorridorConfig(goal_behind_fraction=1.5).validate()
     with pytest.raises(ValueError, match=r"corridor.goal_behind_angle = -0.1"):
