@@ -1,5 +1,5 @@
 """``corridorpush`` command line: train | evaluate | play | export | sim2sim | curve | report |
-bench.
+soup | bench.
 
 Each subcommand lives with its stage (learn/, evaluation/, deploy/); this module only dispatches.
 ``python -m corridorpush <command> --help`` shows each command's options.
@@ -56,6 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
                                   add_report_parser, run_curve, run_evaluate, run_play,
                                   run_report)
     from .learn.cli import add_train_parser, run_train
+    from .learn.soup import add_soup_parser, run_soup
 
     parser = argparse.ArgumentParser(
         allow_abbrev=False,
@@ -66,7 +67,8 @@ def build_parser() -> argparse.ArgumentParser:
     for add, run in ((add_train_parser, run_train), (add_evaluate_parser, run_evaluate),
                      (add_play_parser, run_play), (add_export_parser, run_export),
                      (add_sim2sim_parser, run_sim2sim), (add_curve_parser, run_curve),
-                     (add_report_parser, run_report), (_add_bench_parser, _run_bench)):
+                     (add_report_parser, run_report), (add_soup_parser, run_soup),
+                     (_add_bench_parser, _run_bench)):
         add(sub).set_defaults(_run=run)
     return parser
 

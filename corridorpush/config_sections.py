@@ -313,8 +313,9 @@ class CorridorConfig:
     than 135 degrees off the robot->box line, iteration 863 (never trained on them) in 6 %,
     2231 in 85 % within 45 degrees. The default 0.35 is trained with since session 27:
     iteration 4110 arrives in 32 % beyond 135 degrees, session 28's Full (1594 iterations from
-    scratch with it) in 59 %, iteration 3800 of that run (the shipped policy) in 58 %, succeeding
-    in 56 % (1594: 49 %). 0 = the paper's corridors."""
+    scratch with it) in 59 %, iteration 3800 of that run (shipped in sessions 29-31) in 58 %,
+    succeeding in 56 % (1594: 49 %; session 32's weight average: 58 and 57 %). 0 = the paper's
+    corridors."""
     goal_tolerance: float = 0.25
     """Box within this planar distance of the local goal counts as reached [m]."""
     resample_on_reach: bool = True

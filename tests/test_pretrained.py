@@ -49,11 +49,12 @@ def test_main_job_runs_the_shipped_policy(tmp_path):
 
 # A straight push on flat ground: robot 0.7 m behind a 0.4 m, 4 kg cube, goal 2 m ahead, one
 # 1.2 m wide corridor that reaches 0.8 m past the goal, a 10 s episode. Seed 0, four envs (four
-# noise streams). Measured with the shipped policy (iteration 3800 of session 28's run, session
-# 29) on seeds 0-9 x 4 envs: 40 of 40 runs met every condition below (arrival at 2.9-3.3 s, robot
-# and box inside the corridor for all 10 s, the box 0.02-0.07 m from the goal at the end;
-# iteration 1594: 40 of 40, 2.4-2.6 s, 0.03-0.12 m; 4110: 40 of 40, 3.3-5.1 s, 0.003-0.07 m;
-# 2231: 40 of 40, 3.7-5.3 s, 0.07-0.17 m), so the test asks 3 of 4
+# noise streams). Measured with the shipped policy (session 32's weight average of twelve
+# snapshots) on seeds 0-9 x 4 envs: 40 of 40 runs met every condition below (arrival at 2.8-3.0 s,
+# robot and box inside the corridor for all 10 s, the box 0.00-0.04 m from the goal at the end;
+# iteration 3800: 40 of 40, 2.9-3.3 s, 0.02-0.07 m; 1594: 40 of 40, 2.4-2.6 s, 0.03-0.12 m;
+# 4110: 40 of 40, 3.3-5.1 s, 0.003-0.07 m; 2231: 40 of 40, 3.7-5.3 s, 0.07-0.17 m), so the test
+# asks 3 of 4
 # (a platform whose floating point differs still passes; a policy that does not push, overshoots
 # or leaves the corridor fails).
 EASY = {"name": "easy_push", "bounds": [-3, 5, -3, 3], "terrain": "flat", "episode_s": 10.0,
