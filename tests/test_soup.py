@@ -5,7 +5,7 @@ import copy
 import pytest
 import torch
 
-from corridorpush.cli import run
+from corridorpush.cli import main, run
 from corridorpush.learn.checkpoint import (_policy_from, actor_snapshot, load_policy,
                                            pretrained_path, read_checkpoint)
 from corridorpush.learn.soup import average_checkpoints, mixture_normalizer
@@ -99,3 +99,11 @@ def test_soup_refuses_members_of_another_shape(full, tmp_path):
         average_checkpoints([full], critics_from=actor_snapshot(full))
     with pytest.raises(ValueError, match="names: 1 for 2 checkpoints"):
         average_checkpoints([full, full], ["x.pt"])
+
+
+def test_soup_command_names_a_missing_file(tmp_path, capsys):
+    assert main(["soup", "--out", str(tmp_path / "s.pt"), str(tmp_path / "none.pt")]) == 2
+    assert "checkpoints = " in capsys.readouterr().err
+    assert main(["soup", "--out", str(tmp_path / "s.pt"), "--critics-from",
+                 str(tmp_path / "none.pt"), str(pretrained_path("full"))]) == 2
+    assert "--critics-from = " in capsys.readouterr().err and not (tmp_path / "s.pt").exists()

@@ -125,10 +125,17 @@ def add_soup_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
+def _read(path, param: str) -> dict:
+    try:
+        return read_checkpoint(path)
+    except FileNotFoundError as e:
+        raise ValueError(f"{param} = {str(path)!r}: {e}") from e
+
+
 def run_soup(args: argparse.Namespace) -> int:
     paths = [Path(p) for p in args.checkpoints]
-    ckpts = [read_checkpoint(p) for p in paths]
-    critics = read_checkpoint(args.critics_from) if args.critics_from else None
+    ckpts = [_read(p, "checkpoints") for p in paths]
+    critics = _read(args.critics_from, "--critics-from") if args.critics_from else None
     out = atomic_save(average_checkpoints(ckpts, [p.name for p in paths], critics), args.out)
     its = ", ".join(str(int(c["iteration"])) for c in ckpts)
     print(f"soup of {len(ckpts)} checkpoints (iterations {its}) -> {out}"
