@@ -37,6 +37,9 @@ def _check_range(name: str, r: tuple[float, float], lo: float = -math.inf, hi: f
 def _check_value(name: str, v: float, lo: float = -math.inf, hi: float = math.inf,
                  lo_open: bool = False):
     given = v
+    if isinstance(v, bool) or not isinstance(v, numbers.Real):
+        raise ValueError(f"{name} must be a number in {'(' if lo_open else '['}{lo}, {hi}], "
+                         f"got {v!r}")
     v = float(v)
     if not math.isfinite(v) or v < lo or v > hi or (lo_open and v == lo):
         br = "(" if lo_open else "["
@@ -316,6 +319,15 @@ class CorridorConfig:
     scratch with it) in 59 %, iteration 3800 of that run (shipped in sessions 29-31) in 58 %,
     succeeding in 56 % (1594: 49 %; session 32's weight average: 58 and 57 %). 0 = the paper's
     corridors."""
+    walkround_clearance_min: float | None = None
+    """Lower end [m] of a per-corridor draw of the walk-round clearance, U[min,
+    walkround_clearance]; None: every corridor uses walkround_clearance. Table XI's corridors
+    (a random rectangle about robot and box grown by Size) often leave less room behind the box
+    than training corridors with the full clearance do: the stance where the base stands to push
+    the box at its local goal lies within 0.1 m of C0's edge or outside it in 20 % of the
+    trials, and the shipped policy succeeds in 43 % of those with it outside and in 86 % with
+    0.3 m or more (docs/results.md, session 33); a lower ``min`` trains tight walk rounds. At most
+    walkround_clearance."""
     goal_tolerance: float = 0.25
     """Box within this planar distance of the local goal counts as reached [m]."""
     resample_on_reach: bool = True
@@ -359,6 +371,15 @@ class CorridorConfig:
         _check_value("corridor.corner_stance", self.corner_stance, 0.0, 2.0)
         _check_value("corridor.random_axis_fraction", self.random_axis_fraction, 0.0, 1.0)
         _check_value("corridor.walkround_clearance", self.walkround_clearance, 0.0, 2.0)
+        if self.walkround_clearance_min is not None:
+            _check_value("corridor.walkround_clearance_min", self.walkround_clearance_min, 0.0,
+                         float(self.walkround_clearance))
+
+    def walkround_clearance_lo(self) -> float:
+        """Lower end of the walk-round clearance draw [m] (walkround_clearance_min, or
+        walkround_clearance itself when that is None: no draw)."""
+        lo = self.walkround_clearance_min
+        return float(self.walkround_clearance if lo is None else lo)
 
 
 @dataclass

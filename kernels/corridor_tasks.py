@@ -62,8 +62,9 @@ def walkround_bounds(b: wp.vec4, p_r: wp.vec2, p_obj: wp.vec2, d_push: wp.vec2, 
 
 @wp.func
 def store_training_corridor(env: int, u_alpha: float, u_margin: float, u_mix: float,
-                            u_angle: float, random_axis_fraction: float, goal_tolerance: float,
-                            box_half: float, walkround_clearance: float, p_r: wp.vec2,
+                            u_angle: float, u_clear: float, random_axis_fraction: float,
+                            goal_tolerance: float, box_half: float, walkround_clearance: float,
+                            walkround_clearance_min: float, p_r: wp.vec2,
                             p_obj: wp.vec2, p_goal: wp.vec2, zeta: float, margin_lo: float,
                             margin_hi: float, corridor_out: wp.array2d(dtype=wp.vec2),
                             local_goal_out: wp.array(dtype=wp.vec2),
@@ -75,7 +76,9 @@ def store_training_corridor(env: int, u_alpha: float, u_margin: float, u_mix: fl
     bounding box also holds the walk round the box (walkround_bounds: the stance behind it and the
     pass beside it):
     the corridor then admits the path a robot that is not behind the box must take
-    (CorridorConfig.walkround_clearance).
+    (CorridorConfig.walkround_clearance); the clearance of this corridor is drawn
+    U[walkround_clearance_min, walkround_clearance] from the uniform u_clear (equal ends: that
+    value; CorridorConfig.walkround_clearance_min).
     A box already within goal_tolerance of the final goal gets p_s = p_goal (alpha = 1: the final
     goal is the local goal). Returns 0 (the sequence index)."""
     alpha = task_sampling.alpha_from_uniform(u_alpha, zeta)
@@ -87,7 +90,8 @@ def store_training_corridor(env: int, u_alpha: float, u_margin: float, u_mix: fl
     d = corridor_axis(d_push, u_mix, u_angle, random_axis_fraction)
     b = corridor_bounds(p_r, p_obj, p_s, d, m)
     if walkround_clearance > 0.0:
-        b = walkround_bounds(b, p_r, p_obj, d_push, d, box_half + walkround_clearance, m)
+        c = walkround_clearance_min + (walkround_clearance - walkround_clearance_min) * u_clear
+        b = walkround_bounds(b, p_r, p_obj, d_push, d, box_half + c, m)
     for i in range(4):
         v = corridor_vertex(p_obj, d, b, i)
         corridor_out[env, i] = v
@@ -156,6 +160,7 @@ def reset_corridor(
     corner_stance: float,
     random_axis_fraction: float,
     walkround_clearance: float,
+    walkround_clearance_min: float,
     # Data in:
     rng_counter: wp.array(dtype=int),
     env_mask: wp.array(dtype=int),
@@ -204,9 +209,10 @@ def reset_corridor(
         return
     u_mix = wp.randf(state)
     u_angle = wp.randf(state)
+    u_clear = wp.randf(state)  # drawn last: the draws before it stay those of older versions
     seq_index_out[env] = store_training_corridor(
-        env, u_alpha, u_margin, u_mix, u_angle, random_axis_fraction, goal_tolerance,
-        half, walkround_clearance,
+        env, u_alpha, u_margin, u_mix, u_angle, u_clear, random_axis_fraction, goal_tolerance,
+        half, walkround_clearance, walkround_clearance_min,
         xy(base_pos[env]), xy(box_pos[env]), final_goal[env], zeta[0], margin_range[0],
         margin_range[1], corridor_out, local_goal_out, seq_vertices_out, seq_goals_out)
     seq_len_out[env] = 1
@@ -220,6 +226,7 @@ def resample_corridor(
     resample_on_reach: int,
     random_axis_fraction: float,
     walkround_clearance: float,
+    walkround_clearance_min: float,
     # Data in:
     rng_counter: wp.array(dtype=int),
     goal_reached: wp.array(dtype=int),
@@ -264,9 +271,10 @@ def resample_corridor(
     u_margin = wp.randf(state)
     u_mix = wp.randf(state)
     u_angle = wp.randf(state)
+    u_clear = wp.randf(state)  # drawn last: the draws before it stay those of older versions
     seq_index_out[env] = store_training_corridor(
-        env, u_alpha, u_margin, u_mix, u_angle, random_axis_fraction, goal_tolerance,
-        box_half_extent(box_size[env]), walkround_clearance,
+        env, u_alpha, u_margin, u_mix, u_angle, u_clear, random_axis_fraction, goal_tolerance,
+        box_half_extent(box_size[env]), walkround_clearance, walkround_clearance_min,
         xy(base_pos[env]), xy(box_pos[env]), final_goal[env], zeta[0], margin_range[0],
         margin_range[1], corridor_out, local_goal_out, seq_vertices_out, seq_goals_out)
 
@@ -277,7 +285,7 @@ def launch_reset_corridor(cfg: CorridorConfig, seed: int, sim, task, env_mask: w
               inputs=[task_sampling.salted_seed(seed, task_sampling.SALT_RESET_CORRIDOR),
                       float(cfg.goal_tolerance), float(cfg.corner_fraction),
                       float(cfg.corner_stance), float(cfg.random_axis_fraction),
-                      float(cfg.walkround_clearance),
+                      float(cfg.walkround_clearance), cfg.walkround_clearance_lo(),
                       sim.rng_counter,
                       env_mask, task.external, sim.base_pos, sim.box_pos, sim.box_size,
                       task.zeta, task.margin_range],
@@ -292,6 +300,7 @@ def launch_resample_corridor(cfg: CorridorConfig, seed: int, sim, task) -> None:
               inputs=[task_sampling.salted_seed(seed, task_sampling.SALT_RESAMPLE_CORRIDOR),
                       float(cfg.goal_tolerance), int(bool(cfg.resample_on_reach)),
                       float(cfg.random_axis_fraction), float(cfg.walkround_clearance),
+                      cfg.walkround_clearance_lo(),
                       sim.rng_counter, task.goal_reached, task.done, task.external, task.seq_len,
                       sim.base_pos, sim.box_pos, sim.box_size, task.final_goal, task.zeta,
                       task.margin_range],

@@ -168,6 +168,29 @@ def test_task_probe_cpu(tmp_path):
         mod.main(["--envs", "1", "--corner-fraction", "2", "--episode-s", "0.1"])
 
 
+def test_stance_room_bench_cpu(tmp_path):
+    """bench/stance_room.py: shares per push-stance bin of the saved Table XI evaluation (the
+    shipped policy's, its four bins summing to 100 %) and of training resets (8 envs); with the
+    full walk-round clearance no training stance lies outside its corridor; bad input names the
+    parameter."""
+    spec = importlib.util.spec_from_file_location("stance_room", ROOT / "bench" / "stance_room.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main(["--envs", "8", "--resets", "1", "--out", str(tmp_path)]) == 0
+    rows = json.loads((tmp_path / "stance_room.json").read_text())["rows"]
+    assert rows[0]["n"] == 1296 and len(rows) == 6
+    for r in rows:
+        assert abs(sum(r["share"]) - 100.0) < 1e-6 or r["n"] == 0
+    assert rows[2]["corridors"].startswith("training, clearance_min None") and rows[2]["n"] == 8
+    assert rows[2]["share"][0] == 0.0
+    np.testing.assert_allclose(mod.bin_shares(np.array([-0.5, 0.0, 0.05, 0.2, 0.3, 9.0])),
+                               [100 / 6, 200 / 6, 100 / 6, 200 / 6])
+    with pytest.raises(SystemExit, match="--clearance-min"):
+        mod.main(["--clearance-min", "x"])
+    with pytest.raises(ValueError, match="corridor.walkround_clearance_min"):
+        mod.main(["--envs", "1", "--clearance-min", "0.5"])
+
+
 def test_actor_snapshot_and_snapshot_curve(tmp_path):
     """learn.checkpoint.actor_snapshot keeps what the evaluation needs (same actions, about 2 MB
     instead of 4-12); bench/snapshot_curve.py reads snapshots from a .tgz and a plain file and

@@ -283,7 +283,8 @@ def test_push_order_degenerate_directions():
 
 
 # ------------------------------------------------------------------------- room to walk round
-def walkround_reset(robot, box, goal, box_edge=0.4, clearance=0.35, margin=0.3, seed=0):
+def walkround_reset(robot, box, goal, box_edge=0.4, clearance=0.35, margin=0.3, seed=0,
+                    clearance_min=None):
     n = len(robot)
     sim, task = arrays(n)
     set_points(sim, task, np.zeros((n, 4, 2)), robot, box, np.zeros((n, 2)))
@@ -292,7 +293,8 @@ def walkround_reset(robot, box, goal, box_edge=0.4, clearance=0.35, margin=0.3, 
     task.zeta.assign(np.array([0.0], np.float32))
     task.margin_range.assign(np.array([margin, margin], np.float32))
     cfg = CorridorConfig(goal_tolerance=0.05, random_axis_fraction=0.0,
-                         walkround_clearance=clearance)
+                         walkround_clearance=clearance, walkround_clearance_min=clearance_min)
+    cfg.validate()
     corridor_tasks.launch_reset_corridor(cfg, seed, sim, task,
                                          wp.array(np.ones(n, np.int32), dtype=int, device=DEV))
     return task.corridor.numpy().astype(float), task.local_goal.numpy().astype(float)
@@ -321,6 +323,28 @@ def test_walkround_hand_worked():
                                                   0.3), atol=TOL)
     with pytest.raises(ValueError, match="corridor.walkround_clearance"):
         CorridorConfig(walkround_clearance=-0.1).validate()
+
+
+def test_walkround_clearance_min_draws_the_room_per_corridor():
+    """walkround_clearance_min: each corridor's clearance ~ U[min, walkround_clearance]. Goal
+    behind the box as in test_walkround_hand_worked: the stance lies at x = 1 + 0.2 + c, so the
+    corridor's edge behind the box (grown by the 0.3 m margin) at x = 1.5 + c."""
+    n = 256
+    robot, box, goal = np.zeros((n, 2)), np.tile([1.0, 0.0], (n, 1)), np.tile([-1.0, 0.0], (n, 1))
+    far = walkround_reset(robot, box, goal, clearance_min=0.0)[0][:, :, 0].max(axis=1)
+    assert far.min() >= 1.5 - TOL and far.max() <= 1.85 + TOL
+    c = far - 1.5                                    # the drawn clearances, U[0, 0.35]
+    assert abs(c.mean() - 0.175) < 0.03 and c.min() < 0.05 and c.max() > 0.30
+    # min equal to the clearance, or None: no draw, every corridor as before
+    for lo in (0.35, None):
+        fixed = walkround_reset(robot, box, goal, clearance_min=lo)[0][:, :, 0].max(axis=1)
+        np.testing.assert_allclose(fixed, 1.85, atol=TOL)
+    # the draw comes after every other one: alpha (the local goal) is the same with or without it
+    lg_draw = walkround_reset(robot, box, goal, clearance_min=0.0)[1]
+    np.testing.assert_allclose(lg_draw, walkround_reset(robot, box, goal)[1], atol=TOL)
+    for bad in (-0.1, 0.4, "0.1"):
+        with pytest.raises(ValueError, match="corridor.walkround_clearance_min"):
+            CorridorConfig(walkround_clearance_min=bad).validate()
 
 
 def test_walkround_corridors_hold_the_path_round_the_box():

@@ -199,6 +199,15 @@ def test_goal_angles_and_angle_table_hand_worked():
                            bins=(0, 90, 45))
 
 
+def saved_results(trials, arrived, success, first_arrival, box_sizes):
+    """One model's results as the breakdown tables read them (report.load_results' shape)."""
+    import types
+    out = types.SimpleNamespace(arrived=np.array(arrived), success=np.array(success),
+                                first_arrival_time=np.array(first_arrival, float))
+    return types.SimpleNamespace(trials=trials, outcomes=out,
+                                 trajectories=types.SimpleNamespace(box_size0=box_sizes))
+
+
 def test_distance_and_box_size_tables_hand_worked():
     import types
 
@@ -208,12 +217,10 @@ def test_distance_and_box_size_tables_hand_worked():
     trials = types.SimpleNamespace(robot_pose=np.tile([-1.5, 0.0, 0.0], (4, 1)),
                                    box_pos=np.zeros((4, 2)), goal=goal)
     np.testing.assert_allclose(report.goal_distances(trials), [1.5, 2.5, 4.0, 3.2], atol=1e-12)
-    out = types.SimpleNamespace(arrived=np.array([True, True, True, False]),
-                                success=np.array([True, True, False, False]),
-                                first_arrival_time=np.array([3.0, 5.0, 9.0, np.nan]))
     sizes = np.array([[0.25] * 3, [0.5] * 3, [0.55] * 3, [0.6] * 3])
-    res = types.SimpleNamespace(trials=trials, outcomes=out,
-                                trajectories=types.SimpleNamespace(box_size0=sizes))
+    res = saved_results(trials, [True, True, True, False], [True, True, False, False],
+                        [3.0, 5.0, 9.0, np.nan], sizes)
+    out = res.outcomes
     dist = report.distance_table({"m": res})
     assert "**By goal distance**" in dist and "| Box->goal (m) | m |" in dist
     assert "| 1.0-2.0 | 100.0 / 100.0 / 3.00 (1) |" in dist
@@ -232,6 +239,38 @@ def test_distance_and_box_size_tables_hand_worked():
         and "box size" not in text
     with pytest.raises(ValueError, match="bins"):
         report.breakdown_table({"m": res}, {"m": [1.0] * 4}, (2.0,), "x", "X")
+
+
+def test_stance_room_and_table_hand_worked():
+    """The pushing stance (box - (half + 0.3 m) towards the local goal) in a 4 x 2 m corridor:
+    deep inside, near the rear edge, behind the box outside the far edge, below the lower edge."""
+    import types
+
+    from corridorpush.evaluation import report
+    c0 = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 2.0], [0.0, 2.0]])        # CCW
+    box = np.array([[2.0, 1.0], [0.65, 1.0], [3.7, 1.0], [2.0, 0.4]])
+    g0 = np.array([[3.5, 1.0], [3.0, 1.0], [1.0, 1.0], [2.0, 1.8]])
+    trials = types.SimpleNamespace(robot_pose=np.zeros((4, 3)), box_pos=box, goal=g0,
+                                   corridors=np.tile(c0, (4, 2, 1, 1)),
+                                   local_goals=np.stack([g0, g0], axis=1))
+    sizes = np.full((4, 3), 0.4)                                             # half 0.2 m
+    # stances at x = 1.5 (1.0 m from the edge at y = 0 and 2), x = 0.15, x = 4.2, y = -0.1
+    np.testing.assert_allclose(report.stance_room(trials, sizes), [1.0, 0.15, -0.2, -0.1],
+                               atol=1e-12)
+    res = saved_results(trials, [True, True, False, True], [True, False, False, False],
+                        [4.0, 8.0, np.nan, 6.0], sizes)
+    out = res.outcomes
+    lines = report.stance_table({"m": res}).splitlines()
+    assert lines[0].startswith("**By push-stance room**") and lines[2] == "| Room (m) | m |"
+    assert lines[4:] == ["| < 0.0 | 50.0 / 0.0 / 6.00 (2) |", "| 0.0-0.1 | - |",
+                         "| 0.1-0.3 | 100.0 / 0.0 / 8.00 (1) |",
+                         "| >= 0.3 | 100.0 / 100.0 / 4.00 (1) |"]
+    # results without corridors (older files) have no such table; the others are still written
+    bare = types.SimpleNamespace(trials=types.SimpleNamespace(
+        robot_pose=trials.robot_pose, box_pos=box, goal=g0), outcomes=out,
+        trajectories=types.SimpleNamespace(box_size0=sizes))
+    assert report.stance_table({"m": bare}) is None
+    assert "push-stance" not in report.breakdowns({"m": bare})
 
 
 def _fake_checkpoint(path, cfg):
@@ -326,10 +365,11 @@ def test_report_command_tabulates_a_saved_evaluation_again(tmp_path):
                 "--out", str(out)]) == 0
     text = out.read_text()
     assert text.startswith((sample / "table_s29.md").read_text())
-    for head in ("**By goal distance**", "**By box size**"):
+    for head, bins in (("**By goal distance**", 3), ("**By box size**", 3),
+                       ("**By push-stance room**", 4)):
         part = text.split(head)[1].split("**By")[0]
         counts = [int(c) for c in re.findall(r"\((\d+)\) \|", part)]
-        assert len(counts) == 3 and sum(counts) == 1296
+        assert len(counts) == bins and sum(counts) == 1296
     with pytest.raises(ValueError, match="results = .*no such file"):
         run(["report", str(tmp_path / "missing.json")])
     bad = tmp_path / "bad.json"

@@ -233,8 +233,8 @@ def add_report_parser(sub) -> argparse.ArgumentParser:
 
 
 def run_report(args) -> str:
-    """``report.table_text`` (Table XI and the goal-angle, distance and box-size breakdowns) of
-    a saved evaluation; printed, and written to ``--out`` when given."""
+    """``report.table_text`` (Table XI and the goal-angle, distance, box-size and push-stance
+    breakdowns) of a saved evaluation; printed, and written to ``--out`` when given."""
     text = report.table_text(report.load_results(args.results), args.compare_paper)
     if args.out:
         out = Path(args.out)

@@ -128,9 +128,9 @@ def breakdown_table(models: dict, values: dict, bins, title: str, column: str,
     """Markdown: arrival, success and mean first-arrival time of every model in bins of a per-trial
     quantity, all cells pooled. ``models``: {name: harness.EvalResults}; ``values``: {name: (N,)
     the quantity of that model's trials}; ``bins``: rising edges (the last bin holds its upper
-    edge); ``title``: what the head names ("**By <title>**"), ``note`` before "all cells" in its
-    brackets; ``column``: the first column's head, e.g. "Angle (deg)"; ``digits``: of the bin
-    edges."""
+    edge; the first may be -inf and the last inf: open bins); ``title``: what the head names
+    ("**By <title>**"), ``note`` before "all cells" in its brackets; ``column``: the first
+    column's head, e.g. "Angle (deg)"; ``digits``: of the bin edges."""
     edges = np.asarray(bins, float)
     if edges.ndim != 1 or len(edges) < 2 or np.any(np.diff(edges) <= 0):
         raise ValueError(f"breakdown_table: bins = {list(bins)} must be at least two rising edges")
@@ -138,7 +138,12 @@ def breakdown_table(models: dict, values: dict, bins, title: str, column: str,
              "s, trials)\n", f"| {column} | " + " | ".join(models) + " |",
              "|" + "---|" * (len(models) + 1)]
     for k, (lo, hi) in enumerate(zip(edges[:-1], edges[1:])):
-        row = [f"{lo:.{digits}f}-{hi:.{digits}f}"]
+        label = f"{lo:.{digits}f}-{hi:.{digits}f}"
+        if not np.isfinite(lo):
+            label = f"< {hi:.{digits}f}"
+        elif not np.isfinite(hi):
+            label = f">= {lo:.{digits}f}"
+        row = [label]
         for name, res in models.items():
             a, o = np.asarray(values[name], float), res.outcomes
             m = (a >= lo) & ((a < hi) | ((k == len(edges) - 2) & (a <= hi)))
@@ -184,9 +189,54 @@ def box_size_table(models: dict, bins=BOX_SIZE_BINS) -> str | None:
     return breakdown_table(models, sizes, bins, "box size", "Box edge (m)", 2)
 
 
+STANCE_OFFSET = 0.3
+"""Distance [m] from the box's rear face back to the robot's base when the robot pushes with its
+head on the box: the Go2's head cylinder sits 0.285 m ahead of the base with a 0.05 m radius
+(go2_facts.json, collision_summary), rounded down."""
+STANCE_BINS = (-math.inf, 0.0, 0.1, 0.3, math.inf)
+"""Edges [m] of the push-stance room breakdown (``stance_table``): the stance outside C0, within
+0.1 m of its edge, tight, roomy."""
+
+
+def stance_room(trials, box_size, offset: float = STANCE_OFFSET) -> np.ndarray:
+    """(N,) signed depth [m] inside the first corridor C0 of each trial's pushing stance, the
+    point ``box - (h + offset) unit(g0 - box)`` where the robot's base stands to push the box
+    straight at C0's local goal g0 (h: half the box's larger planar edge): -max_i d_i over C0's
+    edges, positive inside. Negative: the robot cannot push the box straight at g0 without
+    leaving C0 (it must push at a slant first, or leave). ``trials``: box_pos (N, 2),
+    corridors (N, S, 4, 2) CCW, local_goals (N, S, 2); ``box_size``: (N, 3) edge lengths."""
+    box = np.asarray(trials.box_pos, float)
+    g0 = np.asarray(trials.local_goals, float)[:, 0]
+    c0 = np.asarray(trials.corridors, float)[:, 0]
+    half = 0.5 * np.max(np.asarray(box_size, float).reshape(len(box), -1)[:, :2], axis=1)
+    u = g0 - box
+    u = u / np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-12)
+    p = box - (half + float(offset))[:, None] * u
+    e = np.roll(c0, -1, axis=1) - c0                                  # (N, 4, 2): v_i -> v_i+1
+    nrm = np.stack([e[..., 1], -e[..., 0]], axis=-1)                  # outward for CCW
+    nrm = nrm / np.maximum(np.linalg.norm(nrm, axis=-1, keepdims=True), 1e-12)
+    return -np.max(np.sum((p[:, None, :] - c0) * nrm, axis=-1), axis=1)
+
+
+def stance_table(models: dict, bins=STANCE_BINS) -> str | None:
+    """``breakdown_table`` by ``stance_room`` [m]; None when a model's results hold no box sizes
+    or no corridors."""
+    rooms = {}
+    for k, r in models.items():
+        b = getattr(r.trajectories, "box_size0", None)
+        if b is None or getattr(r.trials, "corridors", None) is None:
+            return None
+        rooms[k] = stance_room(r.trials, b)
+    return breakdown_table(models, rooms, bins, "push-stance room", "Room (m)", 1,
+                           note=f"depth in C0 of the robot's base {STANCE_OFFSET:g} m behind the "
+                                "box pushing it at C0's local goal, ")
+
+
 def breakdowns(models: dict) -> str:
-    """The goal-angle, box->goal distance and box-size breakdowns, one after another."""
-    parts = [angle_table(models), distance_table(models), box_size_table(models)]
+    """The goal-angle, box->goal distance, box-size and push-stance room breakdowns, one after
+    another."""
+    parts = [angle_table(models), distance_table(models), box_size_table(models),
+             stance_table(models)]
     return "\n".join(p for p in parts if p is not None)
 
 
@@ -265,10 +315,16 @@ def load_results(path: str | Path) -> dict:
 
         fa = [np.nan if t["first_arrival_time"] is None else t["first_arrival_time"] for t in tr]
         sizes = None if any(t.get("box_size") is None for t in tr) else col("box_size")
+        corridors = local_goals = None
+        if all("corridors" in t and "local_goals" in t for t in tr):
+            # padded to two entries as protocol.TrialSet holds them (C1 repeats C0 where unused)
+            corridors = np.array([(t["corridors"] * 2)[:2] for t in tr], dtype=float)
+            local_goals = np.array([(t["local_goals"] * 2)[:2] for t in tr], dtype=float)
         out[name] = SimpleNamespace(
             cells=m["cells"], meta=m.get("meta", {}),
             trials=SimpleNamespace(robot_pose=col("robot_pose"), box_pos=col("box_pos"),
-                                   goal=col("goal")),
+                                   goal=col("goal"), corridors=corridors,
+                                   local_goals=local_goals),
             outcomes=SimpleNamespace(arrived=col("arrived", bool), success=col("success", bool),
                                      first_arrival_time=np.array(fa, float)),
             trajectories=SimpleNamespace(box_size0=sizes))
