@@ -1,7 +1,7 @@
 """Room behind the box: Table XI's first corridors against the training corridors (CPU).
 
 Where the robot's base stands to push the box straight at the first local goal (the pushing
-stance, ``report.stance_room``: the box's half size plus 0.3 m behind its centre) and how deep
+stance, ``report.stance_room``: the box's half size plus 0.15 m behind its centre) and how deep
 inside the first corridor that point lies. Table XI's C0 is a random rectangle about robot and box
 grown by Size, so the stance often sits near an edge or outside; the training corridors hold the
 stance of a walk round by construction (``corridor.walkround_clearance``), at least the margin

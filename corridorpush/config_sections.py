@@ -324,10 +324,12 @@ class CorridorConfig:
     walkround_clearance]; None: every corridor uses walkround_clearance. Table XI's corridors
     (a random rectangle about robot and box grown by Size) often leave less room behind the box
     than training corridors with the full clearance do: the stance where the base stands to push
-    the box at its local goal lies within 0.1 m of C0's edge or outside it in 20 % of the
-    trials, and the shipped policy succeeds in 43 % of those with it outside and in 86 % with
-    0.3 m or more (docs/results.md, session 33); a lower ``min`` trains tight walk rounds. At most
-    walkround_clearance."""
+    the box at its local goal lies less than 0.3 m inside C0 in 31 % of the trials (none of the
+    training corridors leave less than 0.1 m), and the shipped policy succeeds in 27-40 % of
+    those below 0.1 m and in 83 % with 0.3 m or more (docs/results.md, session 33). A lower
+    ``min`` trains tight walk rounds; -0.2 gives the room of Table XI's first corridors. A
+    clearance of -0.2 or less adds nothing (the two points then lie within the smallest margin,
+    0.2 m, of the box centre): that corridor is the paper's. In [-0.3, walkround_clearance]."""
     goal_tolerance: float = 0.25
     """Box within this planar distance of the local goal counts as reached [m]."""
     resample_on_reach: bool = True
@@ -372,8 +374,8 @@ class CorridorConfig:
         _check_value("corridor.random_axis_fraction", self.random_axis_fraction, 0.0, 1.0)
         _check_value("corridor.walkround_clearance", self.walkround_clearance, 0.0, 2.0)
         if self.walkround_clearance_min is not None:
-            _check_value("corridor.walkround_clearance_min", self.walkround_clearance_min, 0.0,
-                         float(self.walkround_clearance))
+            _check_value("corridor.walkround_clearance_min", self.walkround_clearance_min,
+                         -0.3, float(self.walkround_clearance))
 
     def walkround_clearance_lo(self) -> float:
         """Lower end of the walk-round clearance draw [m] (walkround_clearance_min, or

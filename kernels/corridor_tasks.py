@@ -78,7 +78,7 @@ def store_training_corridor(env: int, u_alpha: float, u_margin: float, u_mix: fl
     the corridor then admits the path a robot that is not behind the box must take
     (CorridorConfig.walkround_clearance); the clearance of this corridor is drawn
     U[walkround_clearance_min, walkround_clearance] from the uniform u_clear (equal ends: that
-    value; CorridorConfig.walkround_clearance_min).
+    value; CorridorConfig.walkround_clearance_min), the distance s = box_half + c at least 0.
     A box already within goal_tolerance of the final goal gets p_s = p_goal (alpha = 1: the final
     goal is the local goal). Returns 0 (the sequence index)."""
     alpha = task_sampling.alpha_from_uniform(u_alpha, zeta)
@@ -91,7 +91,8 @@ def store_training_corridor(env: int, u_alpha: float, u_margin: float, u_mix: fl
     b = corridor_bounds(p_r, p_obj, p_s, d, m)
     if walkround_clearance > 0.0:
         c = walkround_clearance_min + (walkround_clearance - walkround_clearance_min) * u_clear
-        b = walkround_bounds(b, p_r, p_obj, d_push, d, box_half + c, m)
+        # a negative c brings the two points into the box: at s = 0 they add nothing
+        b = walkround_bounds(b, p_r, p_obj, d_push, d, wp.max(box_half + c, 0.0), m)
     for i in range(4):
         v = corridor_vertex(p_obj, d, b, i)
         corridor_out[env, i] = v

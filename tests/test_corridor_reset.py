@@ -342,7 +342,12 @@ def test_walkround_clearance_min_draws_the_room_per_corridor():
     # the draw comes after every other one: alpha (the local goal) is the same with or without it
     lg_draw = walkround_reset(robot, box, goal, clearance_min=0.0)[1]
     np.testing.assert_allclose(lg_draw, walkround_reset(robot, box, goal)[1], atol=TOL)
-    for bad in (-0.1, 0.4, "0.1"):
+    # a negative min: at c <= -0.2 the two points lie inside the box and add nothing, so the edge
+    # stays at the box centre + margin, 1.3 (the paper's corridor), in 0.1 / 0.65 of the draws
+    far = walkround_reset(robot, box, goal, clearance_min=-0.3)[0][:, :, 0].max(axis=1)
+    assert far.min() >= 1.3 - TOL and far.max() <= 1.85 + TOL
+    assert abs(np.mean(far < 1.3 + TOL) - 0.1 / 0.65) < 0.06
+    for bad in (-0.4, 0.4, "0.1"):
         with pytest.raises(ValueError, match="corridor.walkround_clearance_min"):
             CorridorConfig(walkround_clearance_min=bad).validate()
 

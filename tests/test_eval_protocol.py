@@ -242,27 +242,29 @@ def test_distance_and_box_size_tables_hand_worked():
 
 
 def test_stance_room_and_table_hand_worked():
-    """The pushing stance (box - (half + 0.3 m) towards the local goal) in a 4 x 2 m corridor:
-    deep inside, near the rear edge, behind the box outside the far edge, below the lower edge."""
+    """The pushing stance (box - (half + 0.15 m) towards the local goal) in a 4 x 2 m corridor:
+    deep inside, near the rear edge, outside the far edge behind the box, near the lower edge."""
     import types
 
     from corridorpush.evaluation import report
     c0 = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 2.0], [0.0, 2.0]])        # CCW
-    box = np.array([[2.0, 1.0], [0.65, 1.0], [3.7, 1.0], [2.0, 0.4]])
+    box = np.array([[2.0, 1.0], [0.55, 1.0], [3.7, 1.0], [2.0, 0.4]])
     g0 = np.array([[3.5, 1.0], [3.0, 1.0], [1.0, 1.0], [2.0, 1.8]])
     trials = types.SimpleNamespace(robot_pose=np.zeros((4, 3)), box_pos=box, goal=g0,
                                    corridors=np.tile(c0, (4, 2, 1, 1)),
                                    local_goals=np.stack([g0, g0], axis=1))
     sizes = np.full((4, 3), 0.4)                                             # half 0.2 m
-    # stances at x = 1.5 (1.0 m from the edge at y = 0 and 2), x = 0.15, x = 4.2, y = -0.1
-    np.testing.assert_allclose(report.stance_room(trials, sizes), [1.0, 0.15, -0.2, -0.1],
+    # stances at x = 1.65 (1.0 m from the edges y = 0 and 2), x = 0.2, x = 4.05, y = 0.05
+    np.testing.assert_allclose(report.stance_room(trials, sizes), [1.0, 0.2, -0.05, 0.05],
+                               atol=1e-12)
+    np.testing.assert_allclose(report.stance_room(trials, sizes, offset=0.3)[:2], [1.0, 0.05],
                                atol=1e-12)
     res = saved_results(trials, [True, True, False, True], [True, False, False, False],
                         [4.0, 8.0, np.nan, 6.0], sizes)
     out = res.outcomes
     lines = report.stance_table({"m": res}).splitlines()
     assert lines[0].startswith("**By push-stance room**") and lines[2] == "| Room (m) | m |"
-    assert lines[4:] == ["| < 0.0 | 50.0 / 0.0 / 6.00 (2) |", "| 0.0-0.1 | - |",
+    assert lines[4:] == ["| < 0.0 | 0.0 / 0.0 / - (1) |", "| 0.0-0.1 | 100.0 / 0.0 / 6.00 (1) |",
                          "| 0.1-0.3 | 100.0 / 0.0 / 8.00 (1) |",
                          "| >= 0.3 | 100.0 / 100.0 / 4.00 (1) |"]
     # results without corridors (older files) have no such table; the others are still written

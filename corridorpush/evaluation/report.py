@@ -189,10 +189,12 @@ def box_size_table(models: dict, bins=BOX_SIZE_BINS) -> str | None:
     return breakdown_table(models, sizes, bins, "box size", "Box edge (m)", 2)
 
 
-STANCE_OFFSET = 0.3
-"""Distance [m] from the box's rear face back to the robot's base when the robot pushes with its
-head on the box: the Go2's head cylinder sits 0.285 m ahead of the base with a 0.05 m radius
-(go2_facts.json, collision_summary), rounded down."""
+STANCE_OFFSET = 0.15
+"""Distance [m] from the box's rear face back to the robot's base while it pushes, measured on
+the shipped policy (CPU, session 33; base to box centre less half the box edge while the box
+moves at 0.3-2 m/s): medians 0.09, 0.13 and 0.17 m for box edges of 0.2-0.33, 0.33-0.47 and
+0.47-0.6 m (48 Table XI trials, Size 0.5, Level 1, seed 1), 0.15 m for the 0.6 m cube of the
+dogleg mission. The Go2 pushes with its chest and front legs, its head over the box."""
 STANCE_BINS = (-math.inf, 0.0, 0.1, 0.3, math.inf)
 """Edges [m] of the push-stance room breakdown (``stance_table``): the stance outside C0, within
 0.1 m of its edge, tight, roomy."""
