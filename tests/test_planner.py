@@ -146,6 +146,34 @@ def test_examples_plan_obstacle_free_and_connected(name):
         _check_plan_independently(m.plan(), m.obstacles, m.robot_pose[:2], m.box_pos, m.goal)
 
 
+def test_later_corridors_hold_the_robot_at_the_switch():
+    """A later corridor holds the robot's spot when it becomes active (stance_distance behind
+    the local goal along the previous segment, +-stance_lateral across it) in the segment's
+    frame or one turned by up to 30 degrees, pulled in only where no such frame keeps clear of
+    the obstacles."""
+    # the dogleg: corridor 1's own frame cannot hold the spot 0.6 m behind its start clear of
+    # the block (the planner of session 32 pulled the spot in to 0.15 m and the robot stood 0.2
+    # m outside for 17-20 steps after the switch); a frame turned by 10-30 degrees holds where
+    # the shipped policy's base was at the two switches (session 33: 0.67-0.69 m behind,
+    # 0.12-0.13 m to the right / within 0.02 m of the line), more than 0.02 m inside
+    m = missions.load_mission("dogleg")
+    plan = P.plan_corridors(m.obstacles, m.robot_pose[:2], m.box_pos, m.goal, m.box_size,
+                            m.bounds, m.planner)
+    w = plan.waypoints
+    for i, back, side in ((1, 0.67, -0.13), (1, 0.68, -0.13), (2, 0.69, 0.0), (2, 0.69, -0.02)):
+        d = P.unit(w[i] - w[i - 1])
+        spot = w[i] - back * d + side * np.array([-d[1], d[0]])
+        assert -P.edge_distances(spot, plan.corridors[i]).max() > 0.02, (i, side)
+    e0 = plan.corridors[1][1] - plan.corridors[1][0]
+    seg = P.unit(w[2] - w[1])
+    assert abs(math.degrees(math.atan2(e0[0] * seg[1] - e0[1] * seg[0], e0 @ seg))) >= 9.9
+    pts = np.stack([w[1], w[2], w[1] - 0.6 * P.unit(w[1] - w[0])])
+    flat = P.rect_from_extents(seg, *P.frame_extents(pts, seg))
+    assert P.obstacle_clearance(flat, m.obstacles) < plan.footprint_radius
+    with pytest.raises(ValueError, match="planner.stance_lateral"):
+        P.PlannerConfig(stance_lateral=-0.1).validate()
+
+
 def test_random_maps():
     rng = np.random.default_rng(7)
     planned = 0

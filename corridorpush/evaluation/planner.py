@@ -15,10 +15,13 @@ Pipeline (docs/evaluation.md, "Planner"):
    ``w_0 = box start, ..., w_K = goal``.
 4. **Rectangles**: segment ``i`` (``w_{i-1} -> w_i``) seeds a rectangle aligned with it: the
    bounding box, in the segment frame, of its end points plus the robot start (first segment) or the
-   robot's pushing stance at the switch, ``w_{i-1} - stance_distance * d_{i-1}`` (later segments),
-   so the robot is inside the new corridor when it becomes active. Each side then grows in
-   ``grow_step`` increments (round robin) while the rectangle stays obstacle-free, inside the map
-   bounds and within ``max_margin`` of the seed (the policy was trained on margins of 0.2-0.6 m).
+   robot's spot at the switch, ``w_{i-1} - stance_distance * d_{i-1} +- stance_lateral * n_{i-1}``
+   (later segments), so the robot is inside the new corridor when it becomes active. Where the
+   segment frame cannot hold that spot clear of the obstacles, frames turned by up to 30 degrees
+   are tried (nearest first), then the spot is pulled in towards ``w_{i-1}``. Each side then
+   grows in ``grow_step`` increments (round robin) while the rectangle stays obstacle-free,
+   inside the map bounds and within ``max_margin`` of the seed (the policy was trained on
+   margins of 0.2-0.6 m).
 5. Local goal of rectangle ``i`` is ``w_i``; it lies in rectangles ``i`` and ``i + 1`` (both seeds
    hold it), which makes the chain connected.
 
@@ -44,6 +47,18 @@ def unit(v) -> np.ndarray:
     v = np.asarray(v, dtype=np.float64)
     n = float(np.hypot(v[0], v[1]))
     return np.array([1.0, 0.0]) if n < EPS else v / n
+
+
+AXIS_TURNS = tuple(math.radians(a) for a in (0, 10, -10, 20, -20, 30, -30))
+"""Turns [rad] of a later corridor's frame from its segment that the planner tries, nearest
+first, when the segment's own frame cannot hold the robot's spot at the switch (module doc)."""
+
+
+def turn(v, angle: float) -> np.ndarray:
+    """(2,) ``unit(v)`` turned counter-clockwise by ``angle`` [rad]."""
+    d = unit(v)
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([c * d[0] - s * d[1], s * d[0] + c * d[1]])
 
 
 def rect_from_extents(axis, lo_a: float, hi_a: float, lo_b: float, hi_b: float) -> np.ndarray:
@@ -174,14 +189,20 @@ class PlannerConfig:
     max_margin: float = 0.6
     """A side grows at most this far beyond the seed rectangle."""
     grow_step: float = 0.05
-    stance_distance: float = 0.6
-    """Robot base behind the box centre while pushing; seeds the next corridor (see module doc)."""
+    stance_distance: float = 0.7
+    """Robot base behind the local goal when the box reaches it and the next corridor becomes
+    active: the box up to the Sim's 0.25 m switch tolerance short of the goal, the base about
+    0.45 m behind a 0.6 m box's centre while it pushes (shipped policy, dogleg, session 33:
+    0.67-0.69 m); seeds the next corridor (module doc)."""
+    stance_lateral: float = 0.15
+    """Half-width [m] across the previous segment of the robot's spot at the switch that the next
+    corridor's seed holds (measured offsets of up to 0.13 m, session 33)."""
     max_corridors: int = 8
 
     def validate(self) -> "PlannerConfig":
         for name, lo, hi in (("resolution", 0.01, 1.0), ("robot_radius", 0.0, 2.0),
                              ("max_margin", 0.0, 5.0), ("grow_step", 0.005, 1.0),
-                             ("stance_distance", 0.0, 3.0)):
+                             ("stance_distance", 0.0, 3.0), ("stance_lateral", 0.0, 1.0)):
             v = float(getattr(self, name))
             if not (lo <= v <= hi):
                 raise ValueError(f"planner.{name} = {v} is outside the allowed range [{lo}, {hi}]")
@@ -362,10 +383,14 @@ def plan_corridors(obstacles, robot_start, box_start, goal, box_size: float, bou
         if i == 1:  # robot start in the first corridor; its axis may follow robot -> w_1 instead
             candidates = [(seg_axis, [way[0], way[1], robot]),
                           (unit(way[1] - robot), [way[0], way[1], robot])]
-        else:  # the robot's stance behind the box at the switch, pulled in if it is not free
-            stance = way[i - 1] - cfg.stance_distance * unit(way[i - 1] - way[i - 2])
-            candidates = [(seg_axis, [way[i - 1], way[i], way[i - 1] + f * (stance - way[i - 1])])
-                          for f in (1.0, 0.75, 0.5, 0.25, 0.0)]
+        else:  # the robot's spot behind the box at the switch: in a turned frame if need be,
+            # pulled in if no frame holds it clear of the obstacles
+            d_prev = unit(way[i - 1] - way[i - 2])
+            side = cfg.stance_lateral * np.array([-d_prev[1], d_prev[0]])
+            spot = [-cfg.stance_distance * d_prev + side, -cfg.stance_distance * d_prev - side]
+            candidates = [(turn(seg_axis, a), [way[i - 1], way[i]] + [way[i - 1] + f * q
+                                                                       for q in spot])
+                          for f in (1.0, 0.75, 0.5, 0.25, 0.0) for a in AXIS_TURNS]
         seed = None
         for axis, pts_i in candidates:
             ext = frame_extents(np.stack(pts_i), axis)
