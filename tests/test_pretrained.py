@@ -15,7 +15,7 @@ import torch
 import corridorpush
 from corridorpush.cli import main
 from corridorpush.evaluation import harness
-from corridorpush.evaluation.missions import mission_from_dict, run_mission
+from corridorpush.evaluation.missions import load_mission, mission_from_dict, run_mission
 from corridorpush.learn.checkpoint import load_policy
 from corridorpush.presets import AUX_REWARDS
 
@@ -78,6 +78,24 @@ def test_shipped_policy_pushes_the_box_to_the_goal_inside_the_corridor():
     # the box really travelled from its start towards the goal (not a scoring artefact)
     moved = np.linalg.norm(tr.box_xy[-1] - tr.box_xy0, axis=-1)
     assert (moved[good] > 1.5).all()
+
+
+def test_shipped_policy_passes_the_perpendicular_turn_with_a_later_hand_off():
+    """The corner mission (the paper's failure case, corridors from its file) with the next
+    corridor handed over when the box is 0.15 m from the turn (corridor.goal_tolerance; default
+    0.25 m): measured on seeds 0-4 x 4 envs, 20 of 20 runs reached the goal at 10.98-11.64 s
+    with no step outside a corridor (with the default hand-off 0 of 20: 3-13 steps outside, all
+    right after the switch; docs/results.md, session 33). The test asks 3 of 4 on seed 1."""
+    path = POLICIES / "full.pt"
+    cfg = harness.checkpoint_config(path)
+    cfg.corridor.goal_tolerance = 0.15
+    res = run_mission(load_mission("corner"), harness.checkpoint_policy(path, "cpu"), cfg,
+                      device="cpu", seed=1, repeats=4, episode_s=14.0)
+    out = res.outcomes
+    assert (out.max_seq_index == 1).all()            # every run turned into the second corridor
+    assert out.success.sum() >= 3, (f"success {out.success.tolist()}, steps outside "
+                                    f"{out.violation_steps.tolist()}, arrival "
+                                    f"{out.first_arrival_time}")
 
 
 def test_pretrained_api_runs_in_the_sim():
