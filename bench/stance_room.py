@@ -27,22 +27,15 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from corridorpush.evaluation.report import (STANCE_BINS, goal_angles, load_results,
-                                            stance_room, write_result_files)
+from corridorpush.evaluation.report import (STANCE_BINS, bin_label, bin_mask, goal_angles,
+                                            load_results, stance_room, write_result_files)
 
 SAMPLE = Path(__file__).resolve().parents[1] / "docs" / "sample_eval" / "results_s32.json.gz"
 
 
-def bin_mask(room: np.ndarray, k: int, bins=STANCE_BINS) -> np.ndarray:
-    """Entries of bin ``k`` of ``bins`` (the last bin holds its upper edge)."""
-    edges = np.asarray(bins, float)
-    lo, hi = edges[k], edges[k + 1]
-    return (room >= lo) & ((room < hi) | ((k == len(edges) - 2) & (room <= hi)))
-
-
 def bin_shares(room: np.ndarray, bins=STANCE_BINS) -> list[float]:
-    """Share [%] of ``room`` in each bin."""
-    return [100.0 * float(bin_mask(room, k, bins).mean()) if len(room) else math.nan
+    """Share [%] of ``room`` in each bin of ``bins``."""
+    return [100.0 * float(bin_mask(room, bins, k).mean()) if len(room) else math.nan
             for k in range(len(bins) - 1)]
 
 
@@ -95,12 +88,12 @@ def main(argv=None) -> int:
         try:
             mins.append(None if v.lower() == "none" else float(v))
         except ValueError:
-            raise SystemExit(f"--clearance-min {v!r}: a number in [0, walkround_clearance] "
-                             "or 'none'") from None
+            raise SystemExit(f"--clearance-min {v!r}: a number in [-0.3, "
+                             "walkround_clearance] or 'none'") from None
     from corridorpush.env import quiet_warp
     quiet_warp()
 
-    labels = ["< 0.0", "0.0-0.1", "0.1-0.3", ">= 0.3"]
+    labels = [bin_label(lo, hi, 1) for lo, hi in zip(STANCE_BINS[:-1], STANCE_BINS[1:])]
     head = "| corridors | n | " + " | ".join(f"{b} m" for b in labels) + " |"
     lines = [head, "|" + "---|" * (len(labels) + 2)]
     rows = []
@@ -112,7 +105,7 @@ def main(argv=None) -> int:
         for tag, sel in (("all", np.ones(len(room), bool)), ("goal > 90 deg", behind)):
             share = bin_shares(room[sel])
             rate = [100.0 * succ[sel & b].mean() if (sel & b).any() else math.nan
-                    for b in (bin_mask(room, k) for k in range(len(labels)))]
+                    for b in (bin_mask(room, STANCE_BINS, k) for k in range(len(labels)))]
             rows.append({"corridors": f"Table XI ({name}), {tag}", "n": int(sel.sum()),
                          "share": share, "success": rate})
             lines.append(f"| Table XI, {tag} (success of {name} %) | {int(sel.sum())} | "
@@ -132,7 +125,6 @@ def main(argv=None) -> int:
     if args.out:
         write_result_files(args.out, "stance_room", {"rows": rows, "args": vars(args)}, text)
     return 0
-
 
 
 if __name__ == "__main__":

@@ -91,11 +91,12 @@ def frame_rectangle(points, axis, margin: float = 0.0) -> np.ndarray:
 
 def edge_distances(points, verts) -> np.ndarray:
     """(..., 4) signed distance of ``points`` (..., 2) to each edge of the CCW polygon ``verts``
-    (4, 2): ``d_i = (p - v_i) . n_i``, ``n_i`` the outward unit normal; negative inside [m]."""
+    (4, 2), or of point k to polygon k for a batch ``verts`` (N, 4, 2) and ``points`` (N, 2):
+    ``d_i = (p - v_i) . n_i``, ``n_i`` the outward unit normal; negative inside [m]."""
     v = np.asarray(verts, dtype=np.float64)
-    e = np.roll(v, -1, axis=0) - v                          # edge i: v_i -> v_{i+1}
-    nrm = np.stack([e[:, 1], -e[:, 0]], axis=1)             # outward for CCW: (e_y, -e_x)
-    nrm = nrm / np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), EPS)
+    e = np.roll(v, -1, axis=-2) - v                         # edge i: v_i -> v_{i+1}
+    nrm = np.stack([e[..., 1], -e[..., 0]], axis=-1)        # outward for CCW: (e_y, -e_x)
+    nrm = nrm / np.maximum(np.linalg.norm(nrm, axis=-1, keepdims=True), EPS)
     p = np.asarray(points, dtype=np.float64)[..., None, :]  # (..., 1, 2)
     return np.sum((p - v) * nrm, axis=-1)
 

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .planner import edge_distances
+
 # Table XI of the paper: metric -> level -> size -> model (None: the paper's "-")
 PAPER_TABLE_XI = {
     "time_mean": {
@@ -123,6 +125,22 @@ def goal_distances(trials) -> np.ndarray:
     return np.linalg.norm(v, axis=1)
 
 
+def bin_mask(values, edges, k: int) -> np.ndarray:
+    """(N,) bool: ``values`` in bin ``k`` of the rising ``edges`` (half-open, the last bin holds
+    its upper edge)."""
+    a, lo, hi = np.asarray(values, float), edges[k], edges[k + 1]
+    return (a >= lo) & ((a < hi) | ((k == len(edges) - 2) & (a <= hi)))
+
+
+def bin_label(lo: float, hi: float, digits: int) -> str:
+    """A bin's row head: ``lo-hi``, ``< hi`` (lo = -inf) or ``>= lo`` (hi = inf)."""
+    if not np.isfinite(lo):
+        return f"< {hi:.{digits}f}"
+    if not np.isfinite(hi):
+        return f">= {lo:.{digits}f}"
+    return f"{lo:.{digits}f}-{hi:.{digits}f}"
+
+
 def breakdown_table(models: dict, values: dict, bins, title: str, column: str,
                     digits: int = 0, note: str = "") -> str:
     """Markdown: arrival, success and mean first-arrival time of every model in bins of a per-trial
@@ -138,15 +156,10 @@ def breakdown_table(models: dict, values: dict, bins, title: str, column: str,
              "s, trials)\n", f"| {column} | " + " | ".join(models) + " |",
              "|" + "---|" * (len(models) + 1)]
     for k, (lo, hi) in enumerate(zip(edges[:-1], edges[1:])):
-        label = f"{lo:.{digits}f}-{hi:.{digits}f}"
-        if not np.isfinite(lo):
-            label = f"< {hi:.{digits}f}"
-        elif not np.isfinite(hi):
-            label = f">= {lo:.{digits}f}"
-        row = [label]
+        row = [bin_label(lo, hi, digits)]
         for name, res in models.items():
-            a, o = np.asarray(values[name], float), res.outcomes
-            m = (a >= lo) & ((a < hi) | ((k == len(edges) - 2) & (a <= hi)))
+            o = res.outcomes
+            m = bin_mask(values[name], edges, k)
             if not m.any():
                 row.append("-")
                 continue
@@ -214,10 +227,7 @@ def stance_room(trials, box_size, offset: float = STANCE_OFFSET) -> np.ndarray:
     u = g0 - box
     u = u / np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-12)
     p = box - (half + float(offset))[:, None] * u
-    e = np.roll(c0, -1, axis=1) - c0                                  # (N, 4, 2): v_i -> v_i+1
-    nrm = np.stack([e[..., 1], -e[..., 0]], axis=-1)                  # outward for CCW
-    nrm = nrm / np.maximum(np.linalg.norm(nrm, axis=-1, keepdims=True), 1e-12)
-    return -np.max(np.sum((p[:, None, :] - c0) * nrm, axis=-1), axis=1)
+    return -edge_distances(p, c0).max(axis=-1)
 
 
 def stance_table(models: dict, bins=STANCE_BINS) -> str | None:
