@@ -28,6 +28,9 @@
 #                     bench/snapshot_curve.py (Table XI success against training minutes); 0: none;
 #                     SNAPSHOT_CRITICS=1 keeps both critics (policy files of about 4 MB, which
 #                     ship and warm-start training: one run with SNAPSHOTS=6 brings back 42 MB)
+#   LEARNER=0         leave the learner checkpoints (12 MB a run) on the machine, where the next
+#                     command still resumes them: room for more snapshots with three runs
+#                     (SNAPSHOTS=4 brings back about 36 MB; with the learners, SNAPSHOTS=2 60 MB)
 #   PROFILE_TRAIN=1   bench/profile_train.py at $ENVS envs: env steps alone against the training's
 #                     collection and update (the run's SETS, picked variant and RESUME_FROM)
 #   EVAL="full noc"   Table XI for these runs (216 trials per cell), PLAY=1 the missions (Full)
@@ -153,7 +156,7 @@ learner = dict(ck, env=shared_env_state(ck["env"]), counters=dict(ck["counters"]
 torch.save(learner, sys.argv[3])
 torch.save(policy_checkpoint(ck), sys.argv[2])
 PY
-  split -b 15m -d /tmp/${NAME}_learner.pt "$OUT/${NAME}_learner.pt.part"
+  [ "${LEARNER:-1}" != 0 ] && split -b 15m -d /tmp/${NAME}_learner.pt "$OUT/${NAME}_learner.pt.part"
   if [ "${SNAPSHOTS:-6}" -gt 0 ]; then
     python3 - "$RUN" /tmp/stamp_train_$NAME "${SNAPSHOTS:-6}" /tmp/snap_$NAME "${SNAPSHOT_CRITICS:-0}" <<'PY'
 import os, re, sys, torch

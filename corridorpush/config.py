@@ -239,9 +239,14 @@ class TrainConfig:
     constraint_method: str = "np3o"
     """``np3o`` | ``cat`` | ``both`` | ``none``."""
     np3o_penalty_init: float = 1.0
-    np3o_penalty_max: float = 10.0
+    np3o_penalty_max: float = 4.6
     np3o_penalty_growth: float = 1.0004
-    """Penalty weight kappa_t = min(kappa_max, kappa_0 * growth**t), t = iteration."""
+    """Penalty weight kappa_t = min(kappa_max, kappa_0 * growth**t), t = iteration: from 1 it
+    reaches the cap of 4.6 at iteration 3 816 (the paper gives no schedule). The cap was 10 until
+    session 34: of two runs warm-started side by side from the same policy (about 1 660
+    iterations on one H100), the one with kappa held at 4.6 arrived in 82.4 % of 432 Table XI
+    trials against 75.5 % (45 gained, 15 lost) and succeeded in 76.6 against 72.5 %, while the
+    other's kappa rose from 7.1 to 10 (docs/results.md, session 34)."""
     cat_p_max: tuple[float, ...] = (0.25, 0.25, 0.1, 0.1, 0.1)
     """Constraints-as-Terminations: max termination probability per constraint."""
     cat_tau: float = 0.95

@@ -317,8 +317,8 @@ class CorridorConfig:
     2231 in 85 % within 45 degrees. The default 0.35 is trained with since session 27:
     iteration 4110 arrives in 32 % beyond 135 degrees, session 28's Full (1594 iterations from
     scratch with it) in 59 %, iteration 3800 of that run (shipped in sessions 29-31) in 58 %,
-    succeeding in 56 % (1594: 49 %; session 32's weight average: 58 and 57 %). 0 = the paper's
-    corridors."""
+    succeeding in 56 % (1594: 49 %; session 32's weight average: 58 and 57 %; session 34's: 72
+    and 70 %). 0 = the paper's corridors."""
     walkround_clearance_min: float | None = None
     """Lower end [m] of a per-corridor draw of the walk-round clearance, U[min,
     walkround_clearance]; None: every corridor uses walkround_clearance. Table XI's corridors
@@ -327,8 +327,10 @@ class CorridorConfig:
     the box at its local goal lies less than 0.3 m inside C0 in 31 % of the trials (none of the
     training corridors leave less than 0.1 m), and the shipped policy succeeds in 27-40 % of
     those below 0.1 m and in 83 % with 0.3 m or more (docs/results.md, session 33). A lower
-    ``min`` trains tight walk rounds; -0.2 gives the room of Table XI's first corridors. A
-    clearance of -0.2 or less adds nothing (the two points then lie within the smallest margin,
+    ``min`` trains tight walk rounds; -0.2 gives the room of Table XI's first corridors, and
+    trained so (warm-started beside a run without it, session 34) it lowered Table XI success
+    from 72.5 to 67.6 % (25 trials gained, 46 lost; with less than 0.1 m of room 19 of 33
+    against 14 of 33, too few to tell). A clearance of -0.2 or less adds nothing (the two points then lie within the smallest margin,
     0.2 m, of the box centre): that corridor is the paper's. In [-0.3, walkround_clearance]."""
     goal_tolerance: float = 0.25
     """Box within this planar distance of the local goal counts as reached [m]."""

@@ -275,6 +275,68 @@ def test_stance_room_and_table_hand_worked():
     assert "push-stance" not in report.breakdowns({"m": bare})
 
 
+def test_paired_table_counts_gains_and_losses_on_the_same_trials():
+    """Two models on the same four trials: the second gains one success and loses none, gains
+    an arrival and loses one; the exact sign test of 9 gained / 1 lost is 2 * 11 / 1024."""
+    import types
+
+    from corridorpush.evaluation import report
+    trials = types.SimpleNamespace(robot_pose=np.zeros((4, 3)), box_pos=np.ones((4, 2)),
+                                   goal=np.tile([3.0, 1.0], (4, 1)))
+    a = saved_results(trials, [True, True, False, True], [True, False, False, False],
+                      [4.0, 6.0, np.nan, 9.0], None)
+    b = saved_results(trials, [True, True, True, False], [True, True, False, False],
+                      [4.5, 5.0, 7.0, np.nan], None)
+    lines = report.paired_table({"old": a, "new": b}).splitlines()
+    assert lines[0].startswith("**Paired against old** (the same 4 trials")
+    assert lines[4] == "| old | 25.0 | - | - | 75.0 | - | - |"
+    assert lines[5] == "| new | 50.0 | 1 / 0 | 1 | 75.0 | 1 / 1 | 1 |"
+    assert report.sign_test_p(9, 1) == pytest.approx(22 / 1024)
+    assert report.sign_test_p(1, 9) == report.sign_test_p(9, 1)
+    assert report.sign_test_p(0, 0) == 1.0 and report.sign_test_p(0, 12) < 0.001
+    with pytest.raises(ValueError, match="gained = -1"):
+        report.sign_test_p(-1, 3)
+    # one model, or models on other trials: no paired table (and none in the breakdowns)
+    assert report.paired_table({"old": a}) is None
+    moved = types.SimpleNamespace(robot_pose=trials.robot_pose, box_pos=trials.box_pos + 0.5,
+                                  goal=trials.goal)
+    c = saved_results(moved, [True] * 4, [True] * 4, [4.0] * 4, None)
+    assert report.paired_table({"old": a, "other": c}) is None
+    assert "**Paired against old**" in report.breakdowns({"old": a, "new": b})
+
+
+def test_report_command_sets_saved_evaluations_side_by_side(tmp_path):
+    """`corridorpush report a.json b.json`: the models of both files, paired against the first
+    (a copy of the same evaluation: no trial gained or lost); --models picks and orders them."""
+    import gzip
+    import json
+
+    from corridorpush.cli import run
+    sample = Path(__file__).resolve().parents[1] / "docs" / "sample_eval"
+    with gzip.open(sample / "results_s29.json.gz", "rt") as f:
+        data = json.load(f)
+    (model,) = data["models"].values()
+    for name in ("a", "b"):
+        (tmp_path / f"{name}.json").write_text(json.dumps({"meta": {}, "models": {name: model}}))
+    a, b, out = str(tmp_path / "a.json"), str(tmp_path / "b.json"), tmp_path / "t.md"
+
+    def report(*args):
+        assert run(["report", *args, "--out", str(out)]) == 0
+        return out.read_text()
+
+    text = report(a, b)
+    assert "| Metric | Size | Level 1 a | Level 1 b | Level 2 a | Level 2 b |" in text
+    paired = text.split("**Paired against a** (the same 1296 trials")[1].splitlines()
+    assert paired[4].startswith("| a | 74.8 | - | - |")
+    assert paired[5].startswith("| b | 74.8 | ") and paired[5].count("| 0 / 0 | 1 |") == 2
+    assert "**Paired against b**" in report(a, b, "--models", "b", "a")
+    assert "**Paired" not in report(a, b, "--models", "b")
+    with pytest.raises(ValueError, match="model 'a' is in both"):
+        run(["report", a, a])
+    with pytest.raises(ValueError, match=r"--models = \['c'\]: each name once"):
+        run(["report", a, b, "--models", "c"])
+
+
 def _fake_checkpoint(path, cfg):
     """A checkpoint in the learner's format (learn/checkpoint.py REQUIRED_KEYS), fresh weights."""
     import torch

@@ -223,7 +223,12 @@ def run_curve(args) -> Path:
 def add_report_parser(sub) -> argparse.ArgumentParser:
     p = sub.add_parser("report", help="Table XI and its breakdowns again from a saved "
                                       "results.json(.gz), without re-running", allow_abbrev=False)
-    p.add_argument("results", help="results.json or results.json.gz of `corridorpush evaluate`")
+    p.add_argument("results", nargs="+",
+                   help="results.json or results.json.gz of `corridorpush evaluate`; several: "
+                        "their models side by side (names must differ), paired against the "
+                        "first where the trials are the same")
+    p.add_argument("--models", nargs="+", default=None, metavar="NAME",
+                   help="only these models, in this order (the first is the paired reference)")
     p.add_argument("--out", default=None,
                    help="Markdown file to write (default: print only)")
     p.add_argument("--compare-paper", action="store_true",
@@ -232,10 +237,31 @@ def add_report_parser(sub) -> argparse.ArgumentParser:
     return p
 
 
+def merged_results(paths, names=None) -> dict:
+    """The models of several saved evaluations (``report.load_results``) in one dict, those of
+    ``names`` only and in that order when given; a model name in two files, or a name that no
+    file holds, is refused."""
+    models, where = {}, {}
+    for path in paths:
+        for name, res in report.load_results(path).items():
+            if name in models:
+                raise ValueError(f"results: model {name!r} is in both {where[name]} and {path} "
+                                 "(give the files models of different names, or pick with "
+                                 "--models)")
+            models[name], where[name] = res, path
+    if names is None:
+        return models
+    missing = [n for n in names if n not in models]
+    if missing or len(set(names)) != len(names):
+        raise ValueError(f"--models = {list(names)}: each name once, from {sorted(models)}")
+    return {n: models[n] for n in names}
+
+
 def run_report(args) -> str:
     """``report.table_text`` (Table XI and the goal-angle, distance, box-size and push-stance
-    breakdowns) of a saved evaluation; printed, and written to ``--out`` when given."""
-    text = report.table_text(report.load_results(args.results), args.compare_paper)
+    breakdowns, and the paired table of several models) of saved evaluations; printed, and
+    written to ``--out`` when given."""
+    text = report.table_text(merged_results(args.results, args.models), args.compare_paper)
     if args.out:
         out = Path(args.out)
         out.parent.mkdir(parents=True, exist_ok=True)

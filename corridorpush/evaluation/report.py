@@ -244,11 +244,60 @@ def stance_table(models: dict, bins=STANCE_BINS) -> str | None:
                                 "box pushing it at C0's local goal, ")
 
 
+def sign_test_p(gained: int, lost: int) -> float:
+    """Two-sided exact sign test: the probability, were both outcomes equally likely, of a split
+    of the ``gained + lost`` discordant trials at least as uneven as this one (1 with none)."""
+    if gained < 0 or lost < 0:
+        raise ValueError(f"sign_test_p: gained = {gained}, lost = {lost} must be >= 0")
+    n, k = gained + lost, min(gained, lost)
+    if n == 0:
+        return 1.0
+    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2.0 ** n
+    return min(1.0, 2.0 * tail)
+
+
+def _same_trials(a, b) -> bool:
+    ta, tb = a.trials, b.trials
+    return all(np.shape(getattr(ta, k)) == np.shape(getattr(tb, k))
+               and np.allclose(getattr(ta, k), getattr(tb, k)) for k in
+               ("robot_pose", "box_pos", "goal"))
+
+
+def paired_table(models: dict) -> str | None:
+    """Markdown: every model against the first on the same trials (its success and arrival, the
+    first's, the trials only it succeeds in / arrives in and only the first does, and the sign
+    test's p of that split: a difference in the mean is read against the trials that differ);
+    None with one model, or when the models were not run on the same trials."""
+    names = list(models)
+    if len(names) < 2:
+        return None
+    ref = models[names[0]]
+    if not all(_same_trials(ref, models[n]) for n in names[1:]):
+        return None
+    lines = [f"**Paired against {names[0]}** (the same {len(ref.outcomes.success)} trials; "
+             "entries: % of them, then trials gained / lost against it, sign test p)\n",
+             "| Model | Success (%) | gained / lost | p | Arrival (%) | gained / lost | p |",
+             "|---|---:|---:|---:|---:|---:|---:|"]
+    row = [names[0]]
+    for key in ("success", "arrived"):
+        row += [f"{100 * np.asarray(getattr(ref.outcomes, key), bool).mean():.1f}", "-", "-"]
+    lines.append("| " + " | ".join(row) + " |")
+    for name in names[1:]:
+        row = [name]
+        for key in ("success", "arrived"):
+            a = np.asarray(getattr(ref.outcomes, key), bool)
+            b = np.asarray(getattr(models[name].outcomes, key), bool)
+            g, lo = int((b & ~a).sum()), int((a & ~b).sum())
+            row += [f"{100 * b.mean():.1f}", f"{g} / {lo}", f"{sign_test_p(g, lo):.3g}"]
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def breakdowns(models: dict) -> str:
     """The goal-angle, box->goal distance, box-size and push-stance room breakdowns, one after
-    another."""
+    another, then (several models on the same trials) ``paired_table``."""
     parts = [angle_table(models), distance_table(models), box_size_table(models),
-             stance_table(models)]
+             stance_table(models), paired_table(models)]
     return "\n".join(p for p in parts if p is not None)
 
 
