@@ -294,6 +294,8 @@ def test_paired_table_counts_gains_and_losses_on_the_same_trials():
     assert report.sign_test_p(9, 1) == pytest.approx(22 / 1024)
     assert report.sign_test_p(1, 9) == report.sign_test_p(9, 1)
     assert report.sign_test_p(0, 0) == 1.0 and report.sign_test_p(0, 12) < 0.001
+    # more discordant trials than a float's exponent holds (2 ** 1100): still exact
+    assert report.sign_test_p(550, 550) == 1.0 and 0 <= report.sign_test_p(1, 1099) < 1e-300
     with pytest.raises(ValueError, match="gained = -1"):
         report.sign_test_p(-1, 3)
     # one model, or models on other trials: no paired table (and none in the breakdowns)

@@ -246,8 +246,8 @@ def merged_results(paths, names=None) -> dict:
         for name, res in report.load_results(path).items():
             if name in models:
                 raise ValueError(f"results: model {name!r} is in both {where[name]} and {path} "
-                                 "(give the files models of different names, or pick with "
-                                 "--models)")
+                                 "(name the models apart when evaluating: --checkpoint "
+                                 "NAME=PATH)")
             models[name], where[name] = res, path
     if names is None:
         return models

@@ -252,8 +252,8 @@ def sign_test_p(gained: int, lost: int) -> float:
     n, k = gained + lost, min(gained, lost)
     if n == 0:
         return 1.0
-    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2.0 ** n
-    return min(1.0, 2.0 * tail)
+    tail = sum(math.comb(n, i) for i in range(k + 1))      # exact integers: any n
+    return min(1.0, 2 * tail / (1 << n))
 
 
 def _same_trials(a, b) -> bool:
