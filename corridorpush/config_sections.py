@@ -330,8 +330,9 @@ class CorridorConfig:
     ``min`` trains tight walk rounds; -0.2 gives the room of Table XI's first corridors, and
     trained so (warm-started beside a run without it, session 34) it lowered Table XI success
     from 72.5 to 67.6 % (25 trials gained, 46 lost; with less than 0.1 m of room 19 of 33
-    against 14 of 33, too few to tell). A clearance of -0.2 or less adds nothing (the two points then lie within the smallest margin,
-    0.2 m, of the box centre): that corridor is the paper's. In [-0.3, walkround_clearance]."""
+    against 14 of 33, too few to tell). A clearance of -0.2 or less adds nothing (the two
+    points then lie within the smallest margin, 0.2 m, of the box centre): that corridor is the
+    paper's. In [-0.3, walkround_clearance]."""
     goal_tolerance: float = 0.25
     """Box within this planar distance of the local goal counts as reached [m]."""
     resample_on_reach: bool = True

@@ -52,11 +52,11 @@ def test_main_job_runs_the_shipped_policy(tmp_path):
 # noise streams). Measured with the shipped policy (session 34's weight average of fourteen
 # snapshots) on seeds 0-9 x 4 envs: 40 of 40 runs met every condition below (arrival at 2.6-3.0 s,
 # robot and box inside the corridor for all 10 s, the box 0.03-0.08 m from the goal at the end;
-# session 32's average: 40 of 40, 2.8-3.0 s, 0.00-0.04 m; iteration 3800: 40 of 40, 2.9-3.3 s, 0.02-0.07 m; 1594: 40 of 40, 2.4-2.6 s, 0.03-0.12 m;
-# 4110: 40 of 40, 3.3-5.1 s, 0.003-0.07 m; 2231: 40 of 40, 3.7-5.3 s, 0.07-0.17 m), so the test
-# asks 3 of 4
-# (a platform whose floating point differs still passes; a policy that does not push, overshoots
-# or leaves the corridor fails).
+# session 32's average: 40 of 40, 2.8-3.0 s, 0.00-0.04 m; iteration 3800: 40 of 40, 2.9-3.3 s,
+# 0.02-0.07 m; 1594: 40 of 40, 2.4-2.6 s, 0.03-0.12 m; 4110: 40 of 40, 3.3-5.1 s, 0.003-0.07 m;
+# 2231: 40 of 40, 3.7-5.3 s, 0.07-0.17 m), so the test asks 3 of 4 (a platform whose floating
+# point differs still passes; a policy that does not push, overshoots or leaves the corridor
+# fails).
 EASY = {"name": "easy_push", "bounds": [-3, 5, -3, 3], "terrain": "flat", "episode_s": 10.0,
         "robot": {"pos": [-0.7, 0.0], "yaw": 0.0},
         "box": {"pos": [0.0, 0.0], "size": 0.4, "mass": 4.0}, "goal": [2.0, 0.0],
