@@ -318,7 +318,7 @@ class CorridorConfig:
     iteration 4110 arrives in 32 % beyond 135 degrees, session 28's Full (1594 iterations from
     scratch with it) in 59 %, iteration 3800 of that run (shipped in sessions 29-31) in 58 %,
     succeeding in 56 % (1594: 49 %; session 32's weight average: 58 and 57 %; session 34's: 72
-    and 70 %). 0 = the paper's corridors."""
+    and 70 %; session 35's: 84 and 79 %). 0 = the paper's corridors."""
     walkround_clearance_min: float | None = None
     """Lower end [m] of a per-corridor draw of the walk-round clearance, U[min,
     walkround_clearance]; None: every corridor uses walkround_clearance. Table XI's corridors
