@@ -38,6 +38,18 @@ def noa(**overrides) -> SimConfig:
 PRESETS = {"full": full, "noc": noc, "noa": noa}
 
 
+def variant_of(sim: SimConfig) -> str | None:
+    """Which of the paper's three models a config trains or runs: "noc" (corridor vertices
+    masked), "noa" (every :data:`AUX_REWARDS` weight 0), "full" (neither); None where it is
+    neither of them (both ablations at once, or only some auxiliary rewards off). What a
+    model's Table XI is compared with when its name is not the preset's."""
+    aux = [getattr(sim.reward, n) for n in AUX_REWARDS]
+    no_aux, all_aux = all(w == 0 for w in aux), all(w != 0 for w in aux)
+    if sim.obs.corridor_obs:
+        return "full" if all_aux else "noa" if no_aux else None
+    return "noc" if all_aux else None
+
+
 def preset(name: str, **overrides) -> SimConfig:
     if name not in PRESETS:
         raise ValueError(f"preset = {name!r}; allowed: {', '.join(PRESETS)}")

@@ -442,3 +442,32 @@ def test_report_command_tabulates_a_saved_evaluation_again(tmp_path):
     bad.write_text('{"cells": []}')
     with pytest.raises(ValueError, match="not a results file"):
         run(["report", str(bad)])
+
+
+def test_compare_paper_column_follows_the_models_config():
+    """--compare-paper puts the paper's Full / NoC / NoA beside a model whatever its name, read
+    from the config its results carry; a config that is none of the paper's models gets "-"."""
+    import dataclasses
+    from types import SimpleNamespace
+
+    from corridorpush.evaluation import report
+    from corridorpush.presets import full, noa, noc, variant_of
+
+    assert [variant_of(c()) for c in (full, noc, noa)] == ["full", "noc", "noa"]
+    both = noa()
+    both = dataclasses.replace(both, obs=dataclasses.replace(both.obs, corridor_obs=False))
+    some = dataclasses.replace(full(), reward=dataclasses.replace(full().reward,
+                                                                 r2_motion_obj=0.0))
+    assert variant_of(both) is None and variant_of(some) is None
+    cell = {"size": 0.3, "level": 2, "n": 10, "success_rate": 50.0, "arrival_rate": 60.0,
+            "time_mean": 5.0, "violation_time_mean": 0.0, "fall_rate": 0.0}
+    models = {name: SimpleNamespace(cells=[cell], meta={"sim_config": cfg.to_dict()})
+              for name, cfg in (("mine", noc()), ("odd", some), ("full", noc()))}
+    models["bare"] = SimpleNamespace(cells=[cell], meta={})
+    paper = report.paper_models_of(models)
+    assert paper == {"mine": "noc", "odd": None, "full": "full", "bare": None}
+    row = [ln for ln in report.markdown_table({k: m.cells for k, m in models.items()}, True,
+                                              paper_models=paper).splitlines()
+           if ln.startswith("| Success")][0]
+    # the paper's Level-2 success at 0.3 m: NoC 19.0 %, Full 81.9 % (a name full/noc/noa wins)
+    assert row.split(" | ")[2:] == ["50.0 (19.0)", "50.0 (-)", "50.0 (81.9)", "50.0 (-) |"]

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..config import SimConfig
 from .planner import edge_distances
 
 # Table XI of the paper: metric -> level -> size -> model (None: the paper's "-")
@@ -39,6 +40,7 @@ PAPER_TABLE_XI = {
             0.5: {"full": 84.7, "noc": 37.5, "noa": 0.93}},
     },
 }
+PAPER_MODELS = ("full", "noc", "noa")
 METRIC_ROWS = (("time_mean", "Time (s)", 2), ("arrival_rate", "Arrival (%)", 1),
                ("success_rate", "Success (%)", 1))
 EXTRA_ROWS = (("violation_time_mean", "Outside corridor (s)", 2), ("fall_rate", "Falls (%)", 1))
@@ -66,10 +68,12 @@ def _cell(cells: list[dict], size: float, level: int) -> dict | None:
 
 
 def markdown_table(results: dict[str, list[dict]], compare_paper: bool = False,
-                   extra: bool = True, title: str = "Evaluation metrics") -> str:
+                   extra: bool = True, title: str = "Evaluation metrics",
+                   paper_models: dict[str, str | None] | None = None) -> str:
     """Table XI as Markdown. ``results``: {model name: list of cell dicts (harness cells)}.
-    With ``compare_paper`` each entry reads ``ours (paper)`` (paper values for models named
-    full / noc / noa). ``extra`` adds our corridor-violation time and fall rows."""
+    With ``compare_paper`` each entry reads ``ours (paper)``: the paper's model of that name
+    (full / noc / noa), or ``paper_models[name]`` where given (``paper_models_of``; None: the
+    paper has no such model, "-"). ``extra`` adds our corridor-violation time and fall rows."""
     if not results:
         raise ValueError("markdown_table: results must hold at least one model")
     models = list(results)
@@ -92,7 +96,9 @@ def markdown_table(results: dict[str, list[dict]], compare_paper: bool = False,
                     c = _cell(results[m], s, lv)
                     txt = _fmt(None if c is None else c.get(key), digits)
                     if compare_paper and key in PAPER_TABLE_XI:
-                        txt += f" ({_fmt(paper_value(key, lv, s, m), digits)})"
+                        pm = (paper_models or {}).get(m, m)
+                        pv = None if pm is None else paper_value(key, lv, s, pm)
+                        txt += f" ({_fmt(pv, digits)})"
                     row.append(txt)
             lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines) + "\n"
@@ -301,11 +307,27 @@ def breakdowns(models: dict) -> str:
     return "\n".join(p for p in parts if p is not None)
 
 
+def paper_models_of(models: dict) -> dict[str, str | None]:
+    """{name: the paper's model to compare it with}: the name itself where it is full / noc /
+    noa, else what the model's config is (``presets.variant_of`` of its ``meta["sim_config"]``;
+    None without one), so that ``--checkpoint mine=...`` of a Full run still gets the paper's
+    Full column."""
+    from ..presets import variant_of
+
+    out = {}
+    for name, r in models.items():
+        sim = (getattr(r, "meta", None) or {}).get("sim_config")
+        out[name] = name.lower() if name.lower() in PAPER_MODELS else \
+            variant_of(SimConfig.from_dict(sim)) if sim else None
+    return out
+
+
 def table_text(models: dict, compare_paper: bool = False) -> str:
     """``table.md``'s text: Table XI (``markdown_table``), then ``breakdowns``; ``models``:
     {name: harness.EvalResults or a ``load_results`` entry}."""
-    return markdown_table({k: r.cells for k, r in models.items()}, compare_paper) + "\n" \
-        + breakdowns(models)
+    paper = paper_models_of(models) if compare_paper else None
+    return markdown_table({k: r.cells for k, r in models.items()}, compare_paper,
+                          paper_models=paper) + "\n" + breakdowns(models)
 
 
 def _py(x):
