@@ -464,7 +464,10 @@ def test_compare_paper_column_follows_the_models_config():
     models = {name: SimpleNamespace(cells=[cell], meta={"sim_config": cfg.to_dict()})
               for name, cfg in (("mine", noc()), ("odd", some), ("full", noc()))}
     models["bare"] = SimpleNamespace(cells=[cell], meta={})
-    paper = report.paper_models_of(models)
+    old_layout = {**full().to_dict(), "field_of_an_older_version": 1}
+    paper = report.paper_models_of({**models, "old": SimpleNamespace(
+        cells=[cell], meta={"sim_config": old_layout})})
+    assert paper.pop("old") is None          # still tabulated, without the paper's numbers
     assert paper == {"mine": "noc", "odd": None, "full": "full", "bare": None}
     row = [ln for ln in report.markdown_table({k: m.cells for k, m in models.items()}, True,
                                               paper_models=paper).splitlines()

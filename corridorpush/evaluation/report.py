@@ -310,15 +310,19 @@ def breakdowns(models: dict) -> str:
 def paper_models_of(models: dict) -> dict[str, str | None]:
     """{name: the paper's model to compare it with}: the name itself where it is full / noc /
     noa, else what the model's config is (``presets.variant_of`` of its ``meta["sim_config"]``;
-    None without one), so that ``--checkpoint mine=...`` of a Full run still gets the paper's
-    Full column."""
+    None without one, or with one that today's SimConfig no longer reads), so that
+    ``--checkpoint mine=...`` of a Full run still gets the paper's Full column."""
     from ..presets import variant_of
 
     out = {}
     for name, r in models.items():
+        out[name] = name.lower() if name.lower() in PAPER_MODELS else None
         sim = (getattr(r, "meta", None) or {}).get("sim_config")
-        out[name] = name.lower() if name.lower() in PAPER_MODELS else \
-            variant_of(SimConfig.from_dict(sim)) if sim else None
+        if out[name] is None and sim:
+            try:
+                out[name] = variant_of(SimConfig.from_dict(sim))
+            except (ValueError, TypeError, KeyError):   # a file of an older config layout
+                pass
     return out
 
 
