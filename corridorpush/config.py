@@ -319,4 +319,4 @@ _DATACLASSES = {c.__name__: c for c in (ObservationConfig, RewardConfig, CostCon
 
 # presets, config files and overrides live in presets.py (re-exported here)
 from .presets import (PRESETS, apply_overrides, full, load_configs, noa, noc,  # noqa: E402,F401
-                      preset, save_configs)
+                      preset, save_configs, variant_of)

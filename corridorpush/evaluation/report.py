@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import SimConfig
+from ..config import PRESETS, SimConfig, variant_of
 from .planner import edge_distances
 
 # Table XI of the paper: metric -> level -> size -> model (None: the paper's "-")
@@ -40,7 +40,6 @@ PAPER_TABLE_XI = {
             0.5: {"full": 84.7, "noc": 37.5, "noa": 0.93}},
     },
 }
-PAPER_MODELS = ("full", "noc", "noa")
 METRIC_ROWS = (("time_mean", "Time (s)", 2), ("arrival_rate", "Arrival (%)", 1),
                ("success_rate", "Success (%)", 1))
 EXTRA_ROWS = (("violation_time_mean", "Outside corridor (s)", 2), ("fall_rate", "Falls (%)", 1))
@@ -284,15 +283,16 @@ def paired_table(models: dict) -> str | None:
              "entries: % of them, then trials gained / lost against it, sign test p)\n",
              "| Model | Success (%) | gained / lost | p | Arrival (%) | gained / lost | p |",
              "|---|---:|---:|---:|---:|---:|---:|"]
+    keys = ("success", "arrived")
+    first = {k: np.asarray(getattr(ref.outcomes, k), bool) for k in keys}
     row = [names[0]]
-    for key in ("success", "arrived"):
-        row += [f"{100 * np.asarray(getattr(ref.outcomes, key), bool).mean():.1f}", "-", "-"]
+    for key in keys:
+        row += [f"{100 * first[key].mean():.1f}", "-", "-"]
     lines.append("| " + " | ".join(row) + " |")
     for name in names[1:]:
         row = [name]
-        for key in ("success", "arrived"):
-            a = np.asarray(getattr(ref.outcomes, key), bool)
-            b = np.asarray(getattr(models[name].outcomes, key), bool)
+        for key in keys:
+            a, b = first[key], np.asarray(getattr(models[name].outcomes, key), bool)
             g, lo = int((b & ~a).sum()), int((a & ~b).sum())
             row += [f"{100 * b.mean():.1f}", f"{g} / {lo}", f"{sign_test_p(g, lo):.3g}"]
         lines.append("| " + " | ".join(row) + " |")
@@ -312,18 +312,18 @@ def paper_models_of(models: dict) -> dict[str, str | None]:
     noa, else what the model's config is (``presets.variant_of`` of its ``meta["sim_config"]``;
     None without one, or with one that today's SimConfig no longer reads), so that
     ``--checkpoint mine=...`` of a Full run still gets the paper's Full column."""
-    from ..presets import variant_of
+    return {name: name.lower() if name.lower() in PRESETS else _config_variant(r)
+            for name, r in models.items()}
 
-    out = {}
-    for name, r in models.items():
-        out[name] = name.lower() if name.lower() in PAPER_MODELS else None
-        sim = (getattr(r, "meta", None) or {}).get("sim_config")
-        if out[name] is None and sim:
-            try:
-                out[name] = variant_of(SimConfig.from_dict(sim))
-            except (ValueError, TypeError, KeyError):   # a file of an older config layout
-                pass
-    return out
+
+def _config_variant(result) -> str | None:
+    sim = (getattr(result, "meta", None) or {}).get("sim_config")
+    if not sim:
+        return None
+    try:
+        return variant_of(SimConfig.from_dict(sim))
+    except (ValueError, TypeError, KeyError):                # a file of an older config layout
+        return None
 
 
 def table_text(models: dict, compare_paper: bool = False) -> str:
