@@ -8,7 +8,7 @@ stance of a walk round by construction (``corridor.walkround_clearance``), at le
 inside. This bench draws the first corridor of ``--resets`` training episodes per setting (the
 curriculum at its last level, as after training) and prints the share of corridors in each bin
 of the evaluation's push-stance breakdown, beside the same shares of a saved Table XI evaluation
-(default: the shipped policy's, ``docs/sample_eval/results_s35.json.gz``, with its success
+(default: the shipped policy's, ``docs/sample_eval/results_s36.json.gz``, with its success
 rate per bin).
 
     python bench/stance_room.py --envs 256 --resets 4 --clearance-min none 0 --out /tmp/room
@@ -30,7 +30,7 @@ import numpy as np
 from corridorpush.evaluation.report import (STANCE_BINS, bin_label, bin_mask, goal_angles,
                                             load_results, stance_room, write_result_files)
 
-SAMPLE = Path(__file__).resolve().parents[1] / "docs" / "sample_eval" / "results_s35.json.gz"
+SAMPLE = Path(__file__).resolve().parents[1] / "docs" / "sample_eval" / "results_s36.json.gz"
 
 
 def bin_shares(room: np.ndarray, bins=STANCE_BINS) -> list[float]:

@@ -184,7 +184,9 @@ class CostConfig:
     evaluation's inside test is never moved). 0 = the paper's cost, on the edge. A policy trained
     with the paper's cost keeps the box or the base a few centimetres outside an edge it pushes
     along (the corner mission, session 4); a buffer asks for room. At most 0.15 m, below the
-    smallest training margin (0.2 m), so that a training corridor keeps an inside."""
+    smallest training margin (0.2 m), so that a training corridor keeps an inside. 0.05 left a
+    corridor least often of three warm-started runs (session 36; docs/task.md); the shipped
+    policy's config carries it."""
 
     def validate(self):
         k = len(COST_NAMES)
@@ -318,7 +320,8 @@ class CorridorConfig:
     iteration 4110 arrives in 32 % beyond 135 degrees, session 28's Full (1594 iterations from
     scratch with it) in 59 %, iteration 3800 of that run (shipped in sessions 29-31) in 58 %,
     succeeding in 56 % (1594: 49 %; session 32's weight average: 58 and 57 %; session 34's: 72
-    and 70 %; session 35's: 84 and 79 %). 0 = the paper's corridors."""
+    and 70 %; session 35's: 84 and 79 %; session 36's: 89 and 86 %). 0 = the paper's
+    corridors."""
     walkround_clearance_min: float | None = None
     """Lower end [m] of a per-corridor draw of the walk-round clearance, U[min,
     walkround_clearance]; None: every corridor uses walkround_clearance. Table XI's corridors

@@ -191,6 +191,31 @@ def test_stance_room_bench_cpu(tmp_path):
         mod.main(["--envs", "1", "--clearance-min", "0.5"])
 
 
+def test_lineage_curve_reads_the_saved_evaluations(tmp_path):
+    """bench/lineage_curve.py: one row per shipped Full policy, all on the same 1 296 trials, the
+    last at the shipped policy's clock; a hand-worked row; a missing model names the file."""
+    spec = importlib.util.spec_from_file_location("lineage_curve",
+                                                  ROOT / "bench" / "lineage_curve.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main(["--out", str(tmp_path / "lineage.png")]) == 0
+    assert (tmp_path / "lineage.png").stat().st_size > 10_000
+    rows = mod.lineage_rows()
+    meta = json.loads((ROOT / "corridorpush" / "policies" / "full.json").read_text())
+    assert len(rows) == len(mod.LINEAGE) and {r["n"] for r in rows} == {1296}
+    assert rows[-1]["minutes"] == meta["train_wall_s"] / 60
+    assert [r["minutes"] for r in rows] == sorted(r["minutes"] for r in rows)
+    trials = [{"arrived": True, "success": True, "level": 1, "first_arrival_time": 4.0},
+              {"arrived": True, "success": False, "level": 2, "first_arrival_time": 6.0},
+              {"arrived": False, "success": False, "level": 2, "first_arrival_time": 0.0}]
+    r = mod.row(trials)
+    assert (r["success"], r["l1"], r["l2"], r["first"]) == (100 / 3, 100.0, 0.0, 5.0)
+    assert r["arrival"] == 200 / 3
+    assert "| 36 |" in mod.markdown(rows)
+    with pytest.raises(ValueError, match="results_s35.json.gz: no model 'nope'"):
+        mod._load(ROOT / "docs" / "sample_eval" / "results_s35.json.gz", "nope")
+
+
 def test_actor_snapshot_and_snapshot_curve(tmp_path):
     """learn.checkpoint.actor_snapshot keeps what the evaluation needs (same actions, about 2 MB
     instead of 4-12); bench/snapshot_curve.py reads snapshots from a .tgz and a plain file and

@@ -1,0 +1,123 @@
+"""The shipped Full lineage's learning curve: Table XI success against training minutes.
+
+Every Full policy shipped since session 28 was evaluated on the same 1 296 Table XI trials (216 a
+cell, seed 0, CPU) and its evaluation saved in ``docs/sample_eval/results_s<N>.json.gz``. This
+script reads those files and plots success and arrival against the lineage's training clock
+(``train_wall_s`` of ``corridorpush/policies/full.json`` when each was shipped: one run's wall
+clock; from iteration 3800 on the run shared its H100 with two others, so the GPU time spent is
+about three times the clock's growth there), and writes the Markdown table of docs/results.md:
+
+    python bench/lineage_curve.py --out docs/sample_eval/lineage_s36.png
+
+The clock of the policy shipped now is read from ``full.json``; the older ones are the values
+their ``full.json`` held when they were shipped (``LINEAGE`` below; docs/results.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import gzip
+import json
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLE = ROOT / "docs" / "sample_eval"
+
+# (sessions it was shipped in, what it is, lineage clock [min] or None: full.json's now,
+#  saved evaluation, model name in it)
+LINEAGE = [
+    ("28", "1594", 22.4, "results_s28.json.gz", "full_scratch"),
+    ("29-31", "3800", 36.7, "results_s29.json.gz", "full"),
+    ("32-33", "average, 4300-4900", 52.3, "results_s32.json.gz", "full"),
+    ("34", "average, 5400-6550", 75.2, "results_s34.json.gz", "full"),
+    ("35", "average, 7050-8107", 97.4, "results_s35.json.gz", "full"),
+    ("36", "average, 8600-9714", None, "results_s36.json.gz", "full"),
+]
+
+
+def _load(path: Path, model: str) -> list[dict]:
+    with gzip.open(path, "rt") as f:
+        models = json.load(f)["models"]
+    if model not in models:
+        raise ValueError(f"{path.name}: no model {model!r} (has {sorted(models)})")
+    return models[model]["trials"]
+
+
+def _pct(xs) -> float:
+    xs = list(xs)
+    return 100.0 * sum(xs) / len(xs) if xs else float("nan")
+
+
+def row(trials: list[dict]) -> dict:
+    """Success, arrival, per-level success [%] and mean first arrival [s] of one evaluation."""
+    arrived = [t for t in trials if t["arrived"]]
+    return {"n": len(trials), "success": _pct(t["success"] for t in trials),
+            "arrival": _pct(t["arrived"] for t in trials),
+            "l1": _pct(t["success"] for t in trials if t["level"] == 1),
+            "l2": _pct(t["success"] for t in trials if t["level"] == 2),
+            "first": (sum(t["first_arrival_time"] for t in arrived) / len(arrived)
+                      if arrived else float("nan"))}
+
+
+def lineage_rows(sample: Path = SAMPLE) -> list[dict]:
+    now = json.loads((ROOT / "corridorpush" / "policies" / "full.json").read_text())
+    rows, n = [], None
+    for session, what, minutes, name, model in LINEAGE:
+        r = row(_load(sample / name, model))
+        if n is not None and r["n"] != n:
+            raise ValueError(f"{name}: {r['n']} trials, the others {n}: not the same trial set")
+        n = r["n"]
+        rows.append(dict(r, session=session, what=what,
+                         minutes=minutes if minutes is not None else now["train_wall_s"] / 60))
+    return rows
+
+
+def markdown(rows: list[dict]) -> str:
+    lines = ["| shipped in session | iteration | minutes | success % | arrival % | "
+             "L1 / L2 success % | first arrival [s] |", "|---|---|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        lines.append(f"| {r['session']} | {r['what']} | {r['minutes']:.1f} | {r['success']:.1f} "
+                     f"| {r['arrival']:.1f} | {r['l1']:.1f} / {r['l2']:.1f} | {r['first']:.2f} |")
+    return "\n".join(lines)
+
+
+def plot(rows: list[dict], out: Path, paper_mean: float = 84.6) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    x = [r["minutes"] for r in rows]
+    ax.plot(x, [r["success"] for r in rows], "o-", label="success (six cells)")
+    ax.plot(x, [r["arrival"] for r in rows], "s--", label="arrival")
+    ax.plot(x, [r["l2"] for r in rows], "^:", label="Level 2 success")
+    ax.axhline(paper_mean, color="grey", lw=1, ls="-.", label=f"paper's Full ({paper_mean} %)")
+    ax.axvline(30, color="red", lw=1, ls=":", label="issue 6's 30 minutes")
+    for r in rows:
+        ax.annotate(r["session"], (r["minutes"], r["success"]), textcoords="offset points",
+                    xytext=(0, -14), ha="center", fontsize=8)
+    ax.set_xlabel("lineage training clock [min] (one H100; shared three ways from iteration 3800)")
+    ax.set_ylabel("% of 1 296 Table XI trials (seed 0)")
+    ax.set_title("Shipped Full policies: Table XI against training time")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0], allow_abbrev=False)
+    p.add_argument("--out", type=Path, default=SAMPLE / "lineage_s36.png", help="PNG to write")
+    p.add_argument("--sample", type=Path, default=SAMPLE,
+                   help="folder of the saved evaluations (results_s<N>.json.gz)")
+    args = p.parse_args(argv)
+    rows = lineage_rows(args.sample)
+    print(markdown(rows))
+    plot(rows, args.out)
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
