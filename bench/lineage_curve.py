@@ -16,9 +16,12 @@ their ``full.json`` held when they were shipped (``LINEAGE`` below; docs/results
 from __future__ import annotations
 
 import argparse
-import gzip
 import json
 from pathlib import Path
+
+import numpy as np
+
+from corridorpush.evaluation.report import _same_trials, load_results
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE = ROOT / "docs" / "sample_eval"
@@ -35,39 +38,43 @@ LINEAGE = [
 ]
 
 
-def _load(path: Path, model: str) -> list[dict]:
-    with gzip.open(path, "rt") as f:
-        models = json.load(f)["models"]
+def _load(path: Path, model: str):
+    """One model of a saved evaluation (``report.load_results``' namespace)."""
+    models = load_results(path)
     if model not in models:
         raise ValueError(f"{path.name}: no model {model!r} (has {sorted(models)})")
-    return models[model]["trials"]
+    return models[model]
 
 
-def _pct(xs) -> float:
-    xs = list(xs)
-    return 100.0 * sum(xs) / len(xs) if xs else float("nan")
+def _level_success(cells: list[dict], level: int) -> float:
+    """Success [%] over the cells of one level, weighted by their trial counts."""
+    cs = [c for c in cells if c["level"] == level]
+    n = sum(c["n"] for c in cs)
+    return sum(c["n"] * c["success_rate"] for c in cs) / n if n else float("nan")
 
 
-def row(trials: list[dict]) -> dict:
-    """Success, arrival, per-level success [%] and mean first arrival [s] of one evaluation."""
-    arrived = [t for t in trials if t["arrived"]]
-    return {"n": len(trials), "success": _pct(t["success"] for t in trials),
-            "arrival": _pct(t["arrived"] for t in trials),
-            "l1": _pct(t["success"] for t in trials if t["level"] == 1),
-            "l2": _pct(t["success"] for t in trials if t["level"] == 2),
-            "first": (sum(t["first_arrival_time"] for t in arrived) / len(arrived)
-                      if arrived else float("nan"))}
+def row(res) -> dict:
+    """Success, arrival, per-level success [%] and mean first arrival [s] of one evaluation
+    (``outcomes`` and ``cells`` as ``report.load_results`` gives them)."""
+    out = res.outcomes
+    arrived = np.asarray(out.arrived, bool)
+    n = len(arrived)
+    return {"n": n, "success": 100.0 * int(np.sum(out.success)) / n,
+            "arrival": 100.0 * int(arrived.sum()) / n,
+            "l1": _level_success(res.cells, 1), "l2": _level_success(res.cells, 2),
+            "first": (float(np.mean(np.asarray(out.first_arrival_time)[arrived]))
+                      if arrived.any() else float("nan"))}
 
 
 def lineage_rows(sample: Path = SAMPLE) -> list[dict]:
     now = json.loads((ROOT / "corridorpush" / "policies" / "full.json").read_text())
-    rows, n = [], None
+    rows, first = [], None
     for session, what, minutes, name, model in LINEAGE:
-        r = row(_load(sample / name, model))
-        if n is not None and r["n"] != n:
-            raise ValueError(f"{name}: {r['n']} trials, the others {n}: not the same trial set")
-        n = r["n"]
-        rows.append(dict(r, session=session, what=what,
+        res = _load(sample / name, model)
+        if first is not None and not _same_trials(first, res):
+            raise ValueError(f"{name}: not the trials of {LINEAGE[0][3]} (robot, box, goal)")
+        first = res if first is None else first
+        rows.append(dict(row(res), session=session, what=what,
                          minutes=minutes if minutes is not None else now["train_wall_s"] / 60))
     return rows
 

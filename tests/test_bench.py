@@ -205,9 +205,13 @@ def test_lineage_curve_reads_the_saved_evaluations(tmp_path):
     assert len(rows) == len(mod.LINEAGE) and {r["n"] for r in rows} == {1296}
     assert rows[-1]["minutes"] == meta["train_wall_s"] / 60
     assert [r["minutes"] for r in rows] == sorted(r["minutes"] for r in rows)
-    trials = [{"arrived": True, "success": True, "level": 1, "first_arrival_time": 4.0},
-              {"arrived": True, "success": False, "level": 2, "first_arrival_time": 6.0},
-              {"arrived": False, "success": False, "level": 2, "first_arrival_time": 0.0}]
+    from types import SimpleNamespace
+    trials = SimpleNamespace(   # three trials: L1 arrives and succeeds; L2 arrives, L2 does not
+        outcomes=SimpleNamespace(arrived=np.array([True, True, False]),
+                                 success=np.array([True, False, False]),
+                                 first_arrival_time=np.array([4.0, 6.0, np.nan])),
+        cells=[{"level": 1, "n": 1, "success_rate": 100.0},
+               {"level": 2, "n": 2, "success_rate": 0.0}])
     r = mod.row(trials)
     assert (r["success"], r["l1"], r["l2"], r["first"]) == (100 / 3, 100.0, 0.0, 5.0)
     assert r["arrival"] == 200 / 3
