@@ -349,6 +349,22 @@ class CorridorConfig:
     the switch fires (the box within ``goal_tolerance`` of it, the base about 0.45 m behind a 0.6 m
     box's centre); the ``corner`` mission leaves 0.65 m, and its only time outside is that
     hand-off (docs/results.md, session 29). Smaller values train tight hand-offs."""
+    handoff_fraction: float = 0.0
+    """Share of training resets that draw a hand-off task (kernels/corridor_tasks.py
+    store_handoff_task): two corridors whose second one is built as Table XI's and the
+    planner's are, around the local goal, the final goal and a pushing stance ``handoff_stance``
+    behind the local goal, not around where the robot stands; the turn between them is drawn
+    U[-handoff_turn, handoff_turn]. Training corridors built around the robot (the paper's) never
+    leave it outside at a switch; Table XI's Level 2 does: 21 of the 216 trials of its 0.3 m cell
+    that arrive are lost only at the hand-off (docs/sample_eval/handoff_s36.md). 0 = the
+    paper's training tasks. corner_fraction + handoff_fraction <= 1."""
+    handoff_turn: float = math.pi / 2
+    """Hand-off tasks: largest turn [rad] between the two corridors' directions. pi/2: Table
+    XI's chains turn by at most a right angle (its local goal is the point of the first corridor
+    nearest the goal, so the box's path to it and the next one's meet at 90 degrees or less)."""
+    handoff_stance: float = 0.6
+    """Hand-off tasks: how far behind the local goal, along the first push direction, the
+    second corridor's pushing stance lies [m] (Table XI's and the planner's 0.6 m)."""
 
     def validate(self):
         if len(self.zeta_levels) != len(self.margin_levels) or \
@@ -377,6 +393,14 @@ class CorridorConfig:
         _check_value("corridor.curriculum_momentum", self.curriculum_momentum, 0.0, 1.0)
         _check_value("corridor.corner_fraction", self.corner_fraction, 0.0, 1.0)
         _check_value("corridor.corner_stance", self.corner_stance, 0.0, 2.0)
+        _check_value("corridor.handoff_fraction", self.handoff_fraction, 0.0, 1.0)
+        if self.corner_fraction + self.handoff_fraction > 1.0 + 1e-9:
+            raise ValueError(
+                f"corridor.corner_fraction + corridor.handoff_fraction = "
+                f"{self.corner_fraction:g} + {self.handoff_fraction:g} must be <= 1 (each is a "
+                f"share of the training resets)")
+        _check_value("corridor.handoff_turn", self.handoff_turn, 0.0, math.pi)
+        _check_value("corridor.handoff_stance", self.handoff_stance, 0.0, 2.0)
         _check_value("corridor.random_axis_fraction", self.random_axis_fraction, 0.0, 1.0)
         _check_value("corridor.walkround_clearance", self.walkround_clearance, 0.0, 2.0)
         if self.walkround_clearance_min is not None:

@@ -3,8 +3,8 @@
 What a corridor *is* (vertex order, normals, signed distances, the inside test) and the
 geometry built from robot, box and sub-goal live in :mod:`kernels.corridor`; this module decides
 *which* corridor an env has: the first one of an episode (``reset_corridor``: drawn for training
-envs, a perpendicular-turn task with probability ``corner_fraction``, entry 0 of the sequence for
-external envs) and the next one when the box reaches the local goal (``resample_corridor``).
+envs, a perpendicular-turn task with probability ``corner_fraction``, a hand-off task with
+probability ``handoff_fraction``, entry 0 of the sequence for external envs) and the next one when the box reaches the local goal (``resample_corridor``).
 Conventions and degenerate cases: docs/task.md.
 """
 
@@ -103,6 +103,29 @@ def store_training_corridor(env: int, u_alpha: float, u_margin: float, u_mix: fl
 
 
 @wp.func
+def store_two_corridors(env: int, p_obj: wp.vec2, d0: wp.vec2, b0: wp.vec4, c: wp.vec2,
+                        d1: wp.vec2, b1: wp.vec4, g: wp.vec2,
+                        final_goal_out: wp.array(dtype=wp.vec2),
+                        corridor_out: wp.array2d(dtype=wp.vec2),
+                        local_goal_out: wp.array(dtype=wp.vec2),
+                        seq_vertices_out: wp.array3d(dtype=wp.vec2),
+                        seq_goals_out: wp.array2d(dtype=wp.vec2)) -> int:
+    """Write a two-corridor task: corridor 0 (bounds b0 in the frame d0 about p_obj, local goal
+    c) active, corridor 1 (bounds b1 in the frame d1 about c, local goal g = the final goal)
+    next. Returns the sequence length 2."""
+    for i in range(4):
+        v0 = corridor_vertex(p_obj, d0, b0, i)
+        corridor_out[env, i] = v0
+        seq_vertices_out[env, 0, i] = v0
+        seq_vertices_out[env, 1, i] = corridor_vertex(c, d1, b1, i)
+    seq_goals_out[env, 0] = c
+    seq_goals_out[env, 1] = g
+    local_goal_out[env] = c
+    final_goal_out[env] = g
+    return 2
+
+
+@wp.func
 def store_corner_task(env: int, u_l1: float, u_l2: float, u_side: float, m: float,
                       box_half: float, stance: float, p_r: wp.vec2, p_obj: wp.vec2,
                       final_goal_out: wp.array(dtype=wp.vec2),
@@ -128,16 +151,36 @@ def store_corner_task(env: int, u_l1: float, u_l2: float, u_side: float, m: floa
     st = box_half + stance
     b1 = union_bounds(corridor_bounds(c - st * n, c, g, n, m),
                       corridor_bounds(c - st * d0, c, g, n, m))
-    for i in range(4):
-        v0 = corridor_vertex(p_obj, d0, b0, i)
-        corridor_out[env, i] = v0
-        seq_vertices_out[env, 0, i] = v0
-        seq_vertices_out[env, 1, i] = corridor_vertex(c, n, b1, i)
-    seq_goals_out[env, 0] = c
-    seq_goals_out[env, 1] = g
-    local_goal_out[env] = c
-    final_goal_out[env] = g
-    return 2
+    return store_two_corridors(env, p_obj, d0, b0, c, n, b1, g, final_goal_out, corridor_out,
+                               local_goal_out, seq_vertices_out, seq_goals_out)
+
+
+@wp.func
+def store_handoff_task(env: int, u_l1: float, u_l2: float, u_turn: float, m: float,
+                       turn_max: float, stance: float, p_r: wp.vec2, p_obj: wp.vec2,
+                       final_goal_out: wp.array(dtype=wp.vec2),
+                       corridor_out: wp.array2d(dtype=wp.vec2),
+                       local_goal_out: wp.array(dtype=wp.vec2),
+                       seq_vertices_out: wp.array3d(dtype=wp.vec2),
+                       seq_goals_out: wp.array2d(dtype=wp.vec2)) -> int:
+    """A two-corridor training task whose second corridor is built as Table XI's (and the
+    planner's) are, not around the robot (CorridorConfig.handoff_fraction): push on along
+    d0 = unit(p_obj - p_r) for L1 ~ U[0.8, 1.6] m to the local goal c, then along e = d0 turned
+    by theta ~ U[-turn_max, turn_max] for L2 ~ U[0.8, 2.0] m to the final goal g. Corridor 0
+    holds robot, box and c in the d0 frame; corridor 1 holds c, g and only the pushing stance
+    c - stance d0 in the e frame. Both are grown by m. Where the robot really stands at the
+    switch is up to the policy. Returns the sequence length 2."""
+    d0 = push_direction(p_r, p_obj, p_obj)
+    c = p_obj + (0.8 + 0.8 * u_l1) * d0
+    a = turn_max * (2.0 * u_turn - 1.0)
+    ca = wp.cos(a)
+    sa = wp.sin(a)
+    e = wp.vec2(ca * d0[0] - sa * d0[1], sa * d0[0] + ca * d0[1])
+    g = c + (0.8 + 1.2 * u_l2) * e
+    b0 = corridor_bounds(p_r, p_obj, c, d0, m)
+    b1 = corridor_bounds(c - stance * d0, c, g, e, m)
+    return store_two_corridors(env, p_obj, d0, b0, c, e, b1, g, final_goal_out, corridor_out,
+                               local_goal_out, seq_vertices_out, seq_goals_out)
 
 
 @wp.func
@@ -159,6 +202,9 @@ def reset_corridor(
     goal_tolerance: float,
     corner_fraction: float,
     corner_stance: float,
+    handoff_fraction: float,
+    handoff_turn: float,
+    handoff_stance: float,
     random_axis_fraction: float,
     walkround_clearance: float,
     walkround_clearance_min: float,
@@ -183,7 +229,8 @@ def reset_corridor(
 ):
     """First corridor of an episode for envs with env_mask = 1: external envs take sequence entry 0,
     training envs draw a sub-goal and corridor (sequence of length 1), or with probability
-    ``corner_fraction`` a perpendicular-turn task (sequence of length 2, store_corner_task).
+    ``corner_fraction`` a perpendicular-turn task (sequence of length 2, store_corner_task), with
+    probability ``handoff_fraction`` a hand-off task (length 2, store_handoff_task).
     Positions env-local [m]."""
     env = wp.tid()
     if env_mask[env] == 0:
@@ -198,15 +245,24 @@ def reset_corridor(
     u_corner = wp.randf(state)
     seq_index_out[env] = 0
     half = box_half_extent(box_size[env])
-    if u_corner < corner_fraction:
+    # corner and hand-off tasks share the uniform u_corner: with both fractions 0 the training
+    # corridors are drawn as before these options existed
+    if u_corner < corner_fraction + handoff_fraction:
         m = task_sampling.margin_from_uniform(u_margin, margin_range[0], margin_range[1])
         u1 = wp.randf(state)
         u2 = wp.randf(state)
         u3 = wp.randf(state)
-        seq_len_out[env] = store_corner_task(env, u1, u2, u3, m, half, corner_stance,
-                                             xy(base_pos[env]), xy(box_pos[env]), final_goal,
-                                             corridor_out, local_goal_out, seq_vertices_out,
-                                             seq_goals_out)
+        p_r = xy(base_pos[env])
+        p_obj = xy(box_pos[env])
+        if u_corner < corner_fraction:
+            seq_len_out[env] = store_corner_task(env, u1, u2, u3, m, half, corner_stance, p_r,
+                                                 p_obj, final_goal, corridor_out, local_goal_out,
+                                                 seq_vertices_out, seq_goals_out)
+        else:
+            seq_len_out[env] = store_handoff_task(env, u1, u2, u3, m, handoff_turn,
+                                                  handoff_stance, p_r, p_obj, final_goal,
+                                                  corridor_out, local_goal_out,
+                                                  seq_vertices_out, seq_goals_out)
         return
     u_mix = wp.randf(state)
     u_angle = wp.randf(state)
@@ -285,7 +341,9 @@ def launch_reset_corridor(cfg: CorridorConfig, seed: int, sim, task, env_mask: w
     wp.launch(reset_corridor, dim=task.corridor.shape[0],
               inputs=[task_sampling.salted_seed(seed, task_sampling.SALT_RESET_CORRIDOR),
                       float(cfg.goal_tolerance), float(cfg.corner_fraction),
-                      float(cfg.corner_stance), float(cfg.random_axis_fraction),
+                      float(cfg.corner_stance), float(cfg.handoff_fraction),
+                      float(cfg.handoff_turn), float(cfg.handoff_stance),
+                      float(cfg.random_axis_fraction),
                       float(cfg.walkround_clearance), cfg.walkround_clearance_lo(),
                       sim.rng_counter,
                       env_mask, task.external, sim.base_pos, sim.box_pos, sim.box_size,

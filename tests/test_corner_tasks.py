@@ -119,3 +119,72 @@ def test_corner_stance_range_checked():
     with pytest.raises(ValueError, match=r"corridor.corner_stance = -0.1 is outside the allowed "
                                          r"range \[0.0, 2.0\]"):
         cfg.validate()
+
+
+# ------------------------------------------------------------------ hand-off tasks
+def handoff_sim(**corridor):
+    """N envs on flat ground, every reset a hand-off task (CorridorConfig.handoff_fraction)."""
+    return corner_sim(corner_fraction=0.0, handoff_fraction=1.0, **corridor)
+
+
+@pytest.mark.parametrize("turn", [0.0, 1.2])
+def test_handoff_tasks_build_the_second_corridor_without_the_robot(turn):
+    """corridor.handoff_fraction: corridor 1 is the box, in the frame of turn -> goal, of the turn,
+    the goal and the stance handoff_stance behind the turn grown by the margin (Table XI's rule),
+    the turn within +-handoff_turn; the episode starts in corridor 0 as a corner task does."""
+    stance = 0.4
+    s = handoff_sim(handoff_turn=turn, handoff_stance=stance)
+    v = s.task_view
+    sv, sg = s.task.arrays.seq_vertices.numpy(), s.task.arrays.seq_goals.numpy()
+    lo, hi = s.task.arrays.margin_range.numpy()
+    robot, box = s.state.base_pos[:, :2].numpy(), s.state.box_pos[:, :2].numpy()
+    assert (v["seq_len"].numpy() == 2).all() and (v["seq_index"].numpy() == 0).all()
+    for e in range(N):
+        c0, c1, c, g = sv[e, 0], sv[e, 1], sg[e, 0], sg[e, 1]
+        assert ccw_convex(c0) and ccw_convex(c1)
+        assert inside(robot[e], c0) and inside(box[e], c0) and inside(c, c0)
+        d0 = (c - box[e]) / np.linalg.norm(c - box[e])
+        d1 = (g - c) / np.linalg.norm(g - c)
+        assert float(np.arccos(np.clip(d0 @ d1, -1, 1))) <= turn + 1e-3
+        assert 0.8 - TOL <= np.linalg.norm(c - box[e]) <= 1.6 + TOL
+        assert 0.8 - TOL <= np.linalg.norm(g - c) <= 2.0 + TOL
+        assert inside(c, c1) and inside(g, c1) and inside(c - stance * d0, c1)
+        # every side of corridor 1 lies one margin beyond the three points, in the d1 frame
+        pts = np.stack([c - stance * d0, c, g])
+        frame = np.stack([d1, [-d1[1], d1[0]]])
+        q, p = (c1 - c) @ frame.T, (pts - c) @ frame.T
+        for ax in range(2):
+            grow_lo = p[:, ax].min() - q[:, ax].min()
+            grow_hi = q[:, ax].max() - p[:, ax].max()
+            assert lo - TOL <= grow_lo <= hi + TOL and abs(grow_lo - grow_hi) < TOL
+        np.testing.assert_allclose(v["final_goal"][e].numpy(), g, atol=TOL)
+        np.testing.assert_allclose(v["local_goal"][e].numpy(), c, atol=TOL)
+
+
+def test_handoff_fraction_zero_leaves_the_training_draws_unchanged():
+    """The hand-off branch reuses the corner uniform: with handoff_fraction = 0 every training
+    corridor is the one drawn before the option existed (same seed, same vertices)."""
+    a = corner_sim(corner_fraction=0.0)
+    b = corner_sim(corner_fraction=0.0, handoff_fraction=0.0, handoff_turn=0.3)
+    np.testing.assert_array_equal(a.task_view["corridor"].numpy(), b.task_view["corridor"].numpy())
+    assert (a.task_view["seq_len"].numpy() == 1).all()
+
+
+@pytest.mark.parametrize("field,value,match", [
+    ("handoff_fraction", 1.2, r"corridor.handoff_fraction = 1.2 is outside the allowed range"),
+    ("handoff_turn", 3.5, r"corridor.handoff_turn = 3.5 is outside the allowed range"),
+    ("handoff_stance", -0.1, r"corridor.handoff_stance = -0.1 is outside the allowed range"),
+])
+def test_handoff_ranges_checked(field, value, match):
+    cfg = SimConfig()
+    setattr(cfg.corridor, field, value)
+    with pytest.raises(ValueError, match=match):
+        cfg.validate()
+
+
+def test_corner_and_handoff_fractions_share_the_resets():
+    cfg = SimConfig()
+    cfg.corridor.corner_fraction, cfg.corridor.handoff_fraction = 0.6, 0.5
+    with pytest.raises(ValueError, match=r"corner_fraction \+ corridor.handoff_fraction = "
+                                         r"0.6 \+ 0.5 must be <= 1"):
+        cfg.validate()
