@@ -6,8 +6,13 @@ tells whether a policy fails the task or fails on what Table XI changes.
 
 For each setting: how many envs brought the box to the final goal, how many turned the corner of
 an L-shaped task (corner_fraction > 0: the box reached the first corridor's local goal and the
-second corridor became active), how many fell, and when they turned. ``--goal-angle`` and
-``--random-axis-fraction`` set the training-task sampling (default: the checkpoint's).
+second corridor became active), how many fell, when they turned, and how many stayed inside:
+``inside`` counts the envs that reached the final goal with robot base and box centre inside the
+active corridor at every step (Table XI's success), ``outside_at_turn`` the envs that left it
+within the first second after the switch (a hand-off lost: ``--override
+corridor.handoff_fraction=1`` with ``--corner-fraction 0`` probes the hand-off tasks).
+``--goal-angle`` and ``--random-axis-fraction`` set the training-task sampling (default: the
+checkpoint's).
 """
 
 from __future__ import annotations
@@ -32,6 +37,8 @@ def probe(policy, cfg, envs: int, seed: int, episode_s: float | None) -> dict:
     alive = np.ones(envs, bool)
     final, fell = np.zeros(envs, bool), np.zeros(envs, bool)
     turn_step = np.full(envs, -1)
+    out_steps, out_turn = np.zeros(envs, int), np.zeros(envs, bool)
+    second = int(round(1.0 / cfg.policy_dt))  # steps that count as "at the switch"
     steps = cfg.max_episode_steps if episode_s is None else int(round(episode_s / cfg.policy_dt))
     with torch.no_grad():
         for k in range(steps):
@@ -40,11 +47,16 @@ def probe(policy, cfg, envs: int, seed: int, episode_s: float | None) -> dict:
             done = out.done.numpy().astype(bool)
             turned = alive & ~done & (t.seq_index.numpy() >= 1) & (turn_step < 0)
             turn_step[turned] = k
+            outside = alive & ~done & ((t.robot_inside.numpy() < 0.5)
+                                       | (t.box_inside.numpy() < 0.5))
+            out_steps += outside
+            out_turn |= outside & (turn_step >= 0) & (k - turn_step < second)
             final |= alive & (t.final_reached.numpy() > 0)
             fell |= alive & done & (t.terminated.numpy() > 0)
             alive &= ~done
     return {"envs": envs, "final_goal": int(final.sum()), "turned": int((turn_step >= 0).sum()),
-            "fell": int(fell.sum()),
+            "fell": int(fell.sum()), "inside": int((final & (out_steps == 0)).sum()),
+            "outside_at_turn": int(out_turn.sum()),
             "turn_time_s": sorted(round(float(s) * cfg.policy_dt, 2) for s in turn_step if s >= 0)}
 
 

@@ -362,6 +362,13 @@ class CorridorConfig:
     """Hand-off tasks: largest turn [rad] between the two corridors' directions. pi/2: Table
     XI's chains turn by at most a right angle (its local goal is the point of the first corridor
     nearest the goal, so the box's path to it and the next one's meet at 90 degrees or less)."""
+    handoff_approach: float = math.pi
+    """Hand-off tasks: largest angle [rad] between the robot->box line and the first push: a
+    robot that does not stand behind the box walks round it first, inside the first corridor
+    (which holds that walk round, as training corridors do: walkround_clearance). pi: any, as in
+    Table XI (its box lies at any bearing from the robot, its local goal anywhere about the box).
+    0: the robot starts behind the box and the push is straight; the shipped policy (session 36)
+    then keeps inside at 59 of 64 hand-off tasks (bench/task_probe.py, seed 7, CPU)."""
     handoff_stance: float = 0.6
     """Hand-off tasks: how far behind the local goal, along the first push direction, the
     second corridor's pushing stance lies [m] (Table XI's and the planner's 0.6 m)."""
@@ -400,6 +407,7 @@ class CorridorConfig:
                 f"{self.corner_fraction:g} + {self.handoff_fraction:g} must be <= 1 (each is a "
                 f"share of the training resets)")
         _check_value("corridor.handoff_turn", self.handoff_turn, 0.0, math.pi)
+        _check_value("corridor.handoff_approach", self.handoff_approach, 0.0, math.pi)
         _check_value("corridor.handoff_stance", self.handoff_stance, 0.0, 2.0)
         _check_value("corridor.random_axis_fraction", self.random_axis_fraction, 0.0, 1.0)
         _check_value("corridor.walkround_clearance", self.walkround_clearance, 0.0, 2.0)

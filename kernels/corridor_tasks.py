@@ -21,15 +21,21 @@ from .corridor import (MIN_LENGTH, corridor_bounds, corridor_vertex, perp, push_
 
 # ------------------------------------------------------------ training corridor and sequences
 @wp.func
+def rotate(d: wp.vec2, a: float) -> wp.vec2:
+    """d turned counter-clockwise by a [rad]."""
+    c = wp.cos(a)
+    s = wp.sin(a)
+    return wp.vec2(c * d[0] - s * d[1], s * d[0] + c * d[1])
+
+
+@wp.func
 def corridor_axis(d: wp.vec2, u_mix: float, u_angle: float, random_fraction: float) -> wp.vec2:
     """The corridor's frame axis: the push direction d, or (if u_mix < random_fraction) d turned
     by the angle 2 pi u_angle - pi (uniforms in [0, 1))."""
     if u_mix >= random_fraction:
         return d
-    a = 2.0 * wp.pi * u_angle - wp.pi
-    c = wp.cos(a)
-    s = wp.sin(a)
-    return wp.vec2(c * d[0] - s * d[1], s * d[0] + c * d[1])
+    return rotate(d, 2.0 * wp.pi * u_angle - wp.pi)
+
 
 
 @wp.func
@@ -156,28 +162,28 @@ def store_corner_task(env: int, u_l1: float, u_l2: float, u_side: float, m: floa
 
 
 @wp.func
-def store_handoff_task(env: int, u_l1: float, u_l2: float, u_turn: float, m: float,
-                       turn_max: float, stance: float, p_r: wp.vec2, p_obj: wp.vec2,
+def store_handoff_task(env: int, u_l1: float, u_l2: float, u_turn: float, u_app: float,
+                       m: float, turn_max: float, approach_max: float, stance: float,
+                       s_walk: float, p_r: wp.vec2, p_obj: wp.vec2,
                        final_goal_out: wp.array(dtype=wp.vec2),
                        corridor_out: wp.array2d(dtype=wp.vec2),
                        local_goal_out: wp.array(dtype=wp.vec2),
                        seq_vertices_out: wp.array3d(dtype=wp.vec2),
                        seq_goals_out: wp.array2d(dtype=wp.vec2)) -> int:
     """A two-corridor training task whose second corridor is built as Table XI's (and the
-    planner's) are, not around the robot (CorridorConfig.handoff_fraction): push on along
-    d0 = unit(p_obj - p_r) for L1 ~ U[0.8, 1.6] m to the local goal c, then along e = d0 turned
+    planner's) are, not around the robot (CorridorConfig.handoff_fraction): push along d0 (the
+    robot->box direction turned by U[-approach_max, approach_max]: a robot not behind the box
+    walks round it first) for L1 ~ U[0.8, 1.6] m to the local goal c, then along e = d0 turned
     by theta ~ U[-turn_max, turn_max] for L2 ~ U[0.8, 2.0] m to the final goal g. Corridor 0
-    holds robot, box and c in the d0 frame; corridor 1 holds c, g and only the pushing stance
+    holds robot, box, c and the walk round the box (walkround_bounds, s_walk = box half +
+    clearance) in the d0 frame; corridor 1 holds c, g and only the pushing stance
     c - stance d0 in the e frame. Both are grown by m. Where the robot really stands at the
     switch is up to the policy. Returns the sequence length 2."""
-    d0 = push_direction(p_r, p_obj, p_obj)
+    d0 = rotate(push_direction(p_r, p_obj, p_obj), approach_max * (2.0 * u_app - 1.0))
     c = p_obj + (0.8 + 0.8 * u_l1) * d0
-    a = turn_max * (2.0 * u_turn - 1.0)
-    ca = wp.cos(a)
-    sa = wp.sin(a)
-    e = wp.vec2(ca * d0[0] - sa * d0[1], sa * d0[0] + ca * d0[1])
+    e = rotate(d0, turn_max * (2.0 * u_turn - 1.0))
     g = c + (0.8 + 1.2 * u_l2) * e
-    b0 = corridor_bounds(p_r, p_obj, c, d0, m)
+    b0 = walkround_bounds(corridor_bounds(p_r, p_obj, c, d0, m), p_r, p_obj, d0, d0, s_walk, m)
     b1 = corridor_bounds(c - stance * d0, c, g, e, m)
     return store_two_corridors(env, p_obj, d0, b0, c, e, b1, g, final_goal_out, corridor_out,
                                local_goal_out, seq_vertices_out, seq_goals_out)
@@ -204,6 +210,7 @@ def reset_corridor(
     corner_stance: float,
     handoff_fraction: float,
     handoff_turn: float,
+    handoff_approach: float,
     handoff_stance: float,
     random_axis_fraction: float,
     walkround_clearance: float,
@@ -259,10 +266,13 @@ def reset_corridor(
                                                  p_obj, final_goal, corridor_out, local_goal_out,
                                                  seq_vertices_out, seq_goals_out)
         else:
-            seq_len_out[env] = store_handoff_task(env, u1, u2, u3, m, handoff_turn,
-                                                  handoff_stance, p_r, p_obj, final_goal,
-                                                  corridor_out, local_goal_out,
-                                                  seq_vertices_out, seq_goals_out)
+            u4 = wp.randf(state)
+            s_walk = wp.max(half + walkround_clearance, 0.0)
+            seq_len_out[env] = store_handoff_task(env, u1, u2, u3, u4, m, handoff_turn,
+                                                  handoff_approach, handoff_stance, s_walk, p_r,
+                                                  p_obj, final_goal, corridor_out,
+                                                  local_goal_out, seq_vertices_out,
+                                                  seq_goals_out)
         return
     u_mix = wp.randf(state)
     u_angle = wp.randf(state)
@@ -342,7 +352,8 @@ def launch_reset_corridor(cfg: CorridorConfig, seed: int, sim, task, env_mask: w
               inputs=[task_sampling.salted_seed(seed, task_sampling.SALT_RESET_CORRIDOR),
                       float(cfg.goal_tolerance), float(cfg.corner_fraction),
                       float(cfg.corner_stance), float(cfg.handoff_fraction),
-                      float(cfg.handoff_turn), float(cfg.handoff_stance),
+                      float(cfg.handoff_turn), float(cfg.handoff_approach),
+                      float(cfg.handoff_stance),
                       float(cfg.random_axis_fraction),
                       float(cfg.walkround_clearance), cfg.walkround_clearance_lo(),
                       sim.rng_counter,

@@ -160,7 +160,10 @@ def test_task_probe_cpu(tmp_path):
     assert mod.main(["--envs", "2", "--episode-s", "1", "--out", str(tmp_path)]) == 0
     rows = json.loads((tmp_path / "task_probe.json").read_text())["rows"]
     assert [r["corner_fraction"] for r in rows] == [0.0, 1.0]
-    assert all(0 <= r[k] <= 2 for r in rows for k in ("final_goal", "turned", "fell"))
+    assert all(0 <= r[k] <= 2 for r in rows
+               for k in ("final_goal", "turned", "fell", "inside", "outside_at_turn"))
+    assert all(r["inside"] <= r["final_goal"] and r["outside_at_turn"] <= r["turned"]
+               for r in rows)
     assert rows[0]["turned"] == 0   # straight tasks have one corridor: nothing to turn
     with pytest.raises(SystemExit, match="--envs"):
         mod.main(["--envs", "0"])

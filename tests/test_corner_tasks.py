@@ -127,13 +127,14 @@ def handoff_sim(**corridor):
     return corner_sim(corner_fraction=0.0, handoff_fraction=1.0, **corridor)
 
 
-@pytest.mark.parametrize("turn", [0.0, 1.2])
-def test_handoff_tasks_build_the_second_corridor_without_the_robot(turn):
+@pytest.mark.parametrize("turn,approach", [(0.0, 0.0), (1.2, 0.0), (1.2, 3.0)])
+def test_handoff_tasks_build_the_second_corridor_without_the_robot(turn, approach):
     """corridor.handoff_fraction: corridor 1 is the box, in the frame of turn -> goal, of the turn,
     the goal and the stance handoff_stance behind the turn grown by the margin (Table XI's rule),
-    the turn within +-handoff_turn; the episode starts in corridor 0 as a corner task does."""
+    the turn within +-handoff_turn; corridor 0 holds robot, box, turn and the walk round to a
+    first push within +-handoff_approach of the robot->box line."""
     stance = 0.4
-    s = handoff_sim(handoff_turn=turn, handoff_stance=stance)
+    s = handoff_sim(handoff_turn=turn, handoff_stance=stance, handoff_approach=approach)
     v = s.task_view
     sv, sg = s.task.arrays.seq_vertices.numpy(), s.task.arrays.seq_goals.numpy()
     lo, hi = s.task.arrays.margin_range.numpy()
@@ -146,6 +147,11 @@ def test_handoff_tasks_build_the_second_corridor_without_the_robot(turn):
         d0 = (c - box[e]) / np.linalg.norm(c - box[e])
         d1 = (g - c) / np.linalg.norm(g - c)
         assert float(np.arccos(np.clip(d0 @ d1, -1, 1))) <= turn + 1e-3
+        rb = (box[e] - robot[e]) / np.linalg.norm(box[e] - robot[e])
+        assert float(np.arccos(np.clip(rb @ d0, -1, 1))) <= approach + 1e-3
+        # the stance behind the box for the first push (the end of the walk round) is in c0
+        half = 0.5 * s.scene.params.box_size[e, 0]
+        assert inside(box[e] - (half + 0.35) * d0, c0) or (box[e] - robot[e]) @ d0 >= half + 0.35
         assert 0.8 - TOL <= np.linalg.norm(c - box[e]) <= 1.6 + TOL
         assert 0.8 - TOL <= np.linalg.norm(g - c) <= 2.0 + TOL
         assert inside(c, c1) and inside(g, c1) and inside(c - stance * d0, c1)
@@ -174,6 +180,7 @@ def test_handoff_fraction_zero_leaves_the_training_draws_unchanged():
     ("handoff_fraction", 1.2, r"corridor.handoff_fraction = 1.2 is outside the allowed range"),
     ("handoff_turn", 3.5, r"corridor.handoff_turn = 3.5 is outside the allowed range"),
     ("handoff_stance", -0.1, r"corridor.handoff_stance = -0.1 is outside the allowed range"),
+    ("handoff_approach", 4.0, r"corridor.handoff_approach = 4(.0)? is outside the allowed range"),
 ])
 def test_handoff_ranges_checked(field, value, match):
     cfg = SimConfig()
