@@ -7,7 +7,12 @@ script reads those files and plots success and arrival against the lineage's tra
 clock; from iteration 3800 on the run shared its H100 with two others, so the GPU time spent is
 about three times the clock's growth there), and writes the Markdown table of docs/results.md:
 
-    python bench/lineage_curve.py --out docs/sample_eval/lineage_s36.png
+    python bench/lineage_curve.py --out docs/sample_eval/lineage_s37.png
+
+Up to session 36 the trials are those of the protocol of sessions 28-36, in which 23 of the 1 296
+could be won by no policy (a box starting at its local goal; docs/evaluation.md); from session 37
+on they hand over with the robot inside. The same robot, box and goal either way: session 36's
+policy is in the table under both (rows "36" and "36 (37's protocol)").
 
 The clock of the policy shipped now is read from ``full.json``; the older ones are the values
 their ``full.json`` held when they were shipped (``LINEAGE`` below; docs/results.md).
@@ -34,7 +39,9 @@ LINEAGE = [
     ("32-33", "average, 4300-4900", 52.3, "results_s32.json.gz", "full"),
     ("34", "average, 5400-6550", 75.2, "results_s34.json.gz", "full"),
     ("35", "average, 7050-8107", 97.4, "results_s35.json.gz", "full"),
-    ("36", "average, 8600-9714", None, "results_s36.json.gz", "full"),
+    ("36", "average, 8600-9714", 119.8, "results_s36.json.gz", "full"),
+    ("36 (37's protocol)", "average, 8600-9714", 119.8, "results_s37.json.gz", "ship36"),
+    ("37", "average of 36's and 10150-10700", None, "results_s37.json.gz", "full"),
 ]
 
 
@@ -102,7 +109,7 @@ def plot(rows: list[dict], out: Path, paper_mean: float = 84.6) -> None:
     for r in rows:
         ax.annotate(r["session"], (r["minutes"], r["success"]), textcoords="offset points",
                     xytext=(0, -14), ha="center", fontsize=8)
-    ax.set_xlabel("lineage training clock [min] (one H100; shared three ways from iteration 3800)")
+    ax.set_xlabel("lineage training clock [min] (one GPU, shared three ways from iteration 3800)")
     ax.set_ylabel("% of 1 296 Table XI trials (seed 0)")
     ax.set_title("Shipped Full policies: Table XI against training time")
     ax.grid(alpha=0.3)
@@ -115,7 +122,7 @@ def plot(rows: list[dict], out: Path, paper_mean: float = 84.6) -> None:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0], allow_abbrev=False)
-    p.add_argument("--out", type=Path, default=SAMPLE / "lineage_s36.png", help="PNG to write")
+    p.add_argument("--out", type=Path, default=SAMPLE / "lineage_s37.png", help="PNG to write")
     p.add_argument("--sample", type=Path, default=SAMPLE,
                    help="folder of the saved evaluations (results_s<N>.json.gz)")
     args = p.parse_args(argv)

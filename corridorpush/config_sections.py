@@ -355,9 +355,12 @@ class CorridorConfig:
     planner's are, around the local goal, the final goal and a pushing stance ``handoff_stance``
     behind the local goal, not around where the robot stands; the turn between them is drawn
     U[-handoff_turn, handoff_turn]. Training corridors built around the robot (the paper's) never
-    leave it outside at a switch; Table XI's Level 2 does: 21 of the 216 trials of its 0.3 m cell
-    that arrive are lost only at the hand-off (docs/sample_eval/handoff_s36.md). 0 = the
-    paper's training tasks. corner_fraction + handoff_fraction <= 1."""
+    leave it outside at a switch; Table XI's can. Trained with 0.2 (session 37, about 980
+    iterations warm-started beside a run without it) it changed neither Table XI success nor
+    the trials lost at a hand-off (24 against 22 of 216 on Level 2, 0.3 m); those were nearly
+    all trials that no policy could win, since handed over with the robot inside
+    (docs/evaluation.md, docs/sample_eval/handoff_s37.md). 0 = the paper's training tasks.
+    corner_fraction + handoff_fraction <= 1."""
     handoff_turn: float = math.pi / 2
     """Hand-off tasks: largest turn [rad] between the two corridors' directions. pi/2: Table
     XI's chains turn by at most a right angle (its local goal is the point of the first corridor

@@ -474,3 +474,28 @@ def test_compare_paper_column_follows_the_models_config():
            if ln.startswith("| Success")][0]
     # the paper's Level-2 success at 0.3 m: NoC 19.0 %, Full 81.9 % (a name full/noc/noa wins)
     assert row.split(" | ")[2:] == ["50.0 (19.0)", "50.0 (-)", "50.0 (81.9)", "50.0 (-) |"]
+
+
+def test_a_box_starting_at_its_local_goal_hands_over_with_the_robot_inside():
+    """A two-corridor trial whose box starts within the switch tolerance of g0 switches to C1 at
+    its first step, with the robot at its spawn: C1 then holds the spawn too, else no policy
+    could win it. Only those trials change (same draws: robot, box, goal and C0 equal), and
+    switch_tolerance=0 gives the trials of sessions 28-36 back."""
+    old = protocol.make_trials((0.3, 0.4), (2,), 120, seed=0, switch_tolerance=0.0)
+    new = protocol.make_trials((0.3, 0.4), (2,), 120, seed=0)
+    for k in ("robot_pose", "box_pos", "goal", "seq_len", "local_goals"):
+        np.testing.assert_array_equal(getattr(old, k), getattr(new, k))
+    np.testing.assert_array_equal(old.corridors[:, 0], new.corridors[:, 0])
+    two = new.seq_len == 2
+    near = two & (np.linalg.norm(new.local_goals[:, 0] - new.box_pos, axis=1) <= 0.25)
+    assert 0 < near.sum() < two.sum()        # such trials occur (12 of 195 at 0.3 m, seed 0)
+    changed = np.any(np.abs(old.corridors[:, 1] - new.corridors[:, 1]) > 1e-12, axis=(1, 2))
+    assert not changed[~near].any()
+    robot = new.robot_pose[:, :2]
+    for i in np.flatnonzero(near):
+        assert points_inside(robot[i], new.corridors[i, 1])
+        assert points_inside(new.local_goals[i, 0], new.corridors[i, 1])
+    assert not all(points_inside(robot[i], old.corridors[i, 1])
+                   for i in np.flatnonzero(near))
+    with pytest.raises(ValueError, match="switch_tolerance"):
+        protocol.make_trials((0.3,), (2,), 3, switch_tolerance=-0.1)

@@ -251,8 +251,10 @@ def evaluate(policy: Policy, cfg: SimConfig | None = None, sizes=protocol.PAPER_
     cfg = copy.deepcopy(cfg) if cfg is not None else eval_config()
     episode_s = check_episode_s(cfg.episode_length_s if episode_s is None else episode_s,
                                 cfg.policy_dt)
-    # Level-2 local goals are pulled inside C0 by the largest box half-edge of the config
-    pkw = {"box_half": 0.5 * float(cfg.rand.box_size[1]), **(protocol_kw or {})}
+    # Level-2 local goals are pulled inside C0 by the largest box half-edge of the config; a box
+    # that starts within the Sim's local-goal tolerance of g0 switches at once (protocol doc)
+    pkw = {"box_half": 0.5 * float(cfg.rand.box_size[1]),
+           "switch_tolerance": float(cfg.corridor.goal_tolerance), **(protocol_kw or {})}
     ts = protocol.make_trials(sizes, levels, trials, seed, **pkw)
     n = len(ts)
     steps = int(round(episode_s / cfg.policy_dt))

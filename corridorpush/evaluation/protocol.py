@@ -15,6 +15,10 @@ Per trial (all lengths in metres, env-local frame, robot at the origin before ce
   C1 is aligned with ``g0 -> goal`` and is the bounding box of ``g0``, the goal and the robot's
   pushing stance ``g0 - stance_distance * unit(g0 - box)`` grown by the same Size. C1 holds g0, so
   C0 and C1 overlap; the Sim switches to C1 when the box reaches g0 (``set_task`` sequence).
+  Where the box starts within ``switch_tolerance`` of g0 (the Sim's local-goal tolerance) the
+  switch comes at the first step, with the robot at its spawn, not behind the box: C1 then holds
+  the robot's spawn as well (without it such a trial is lost at its first step by any policy;
+  ``switch_tolerance=0`` gives the trials of sessions 28-36, which had them).
 
 Finally every trial is shifted so that the centre of the bounding box of robot, box and goal is the
 env origin (the task fits the terrain patch).
@@ -96,7 +100,7 @@ def nearest_inside(corridor_ext, axis, p, inset: float) -> np.ndarray:
 def _one_trial(rng: np.random.Generator, size: float, inside: bool, box_distance: float,
                box_bearing: float, goal_distance, extent, box_half: float, stance: float,
                max_tries: int = 1000, goal_bearing: float = math.pi,
-               corridor_axis: str = "random"):
+               corridor_axis: str = "random", switch_tolerance: float = 0.25):
     yaw = rng.uniform(-math.pi, math.pi)
     bearing = yaw + rng.uniform(-box_bearing, box_bearing)
     robot = np.zeros(2)
@@ -124,7 +128,10 @@ def _one_trial(rng: np.random.Generator, size: float, inside: bool, box_distance
         return yaw, robot, box, goal, [c0, c0], [goal, goal], 1
     g0 = nearest_inside(ext0, axis, goal, box_half)
     stance_pt = g0 - stance * unit(g0 - box) if np.linalg.norm(g0 - box) > 1e-9 else g0
-    c1 = frame_rectangle(np.stack([g0, goal, stance_pt]), goal - g0, size)
+    pts1 = [g0, goal, stance_pt]
+    if np.linalg.norm(g0 - box) <= switch_tolerance:   # switched at once: the robot at its spawn
+        pts1.append(robot)
+    c1 = frame_rectangle(np.stack(pts1), goal - g0, size)
     return yaw, robot, box, goal, [c0, c1], [g0, goal], 2
 
 
@@ -138,7 +145,8 @@ def make_trials(sizes=PAPER_SIZES, levels=(1, 2), trials: int = 216, seed: int =
                 box_distance: float = 1.5, box_bearing: float = math.pi,
                 goal_distance=(1.0, 4.0), extent=(0.0, 0.5), box_half: float = 0.3,
                 stance_distance: float = 0.6, inside_fraction: dict | None = None,
-                goal_bearing: float = math.pi, corridor_axis: str = "random") -> TrialSet:
+                goal_bearing: float = math.pi, corridor_axis: str = "random",
+                switch_tolerance: float = 0.25) -> TrialSet:
     """Trials for every (size, level) cell, ``trials`` each, cell order size-major then level.
     Seeded: the same arguments give the same arrays. Lengths in metres.
 
@@ -146,7 +154,9 @@ def make_trials(sizes=PAPER_SIZES, levels=(1, 2), trials: int = 216, seed: int =
     the same random draws: ``goal_bearing`` [rad], the half-angle of the box->goal direction about
     the robot->box line (pi: any direction, the paper's); ``corridor_axis``: ``random`` (C0's
     orientation ~ U[0, pi), the paper's) or ``push`` (C0 turned onto the box->goal line, as the
-    training corridors of section III-B are)."""
+    training corridors of section III-B are). ``switch_tolerance`` [m]: the Sim's local-goal
+    tolerance (``CorridorConfig.goal_tolerance``; the harness passes it), below which a
+    two-corridor trial switches at its first step (module doc)."""
     sizes = [_check("sizes[]", s, 0.0, 5.0) for s in sizes]
     frac = dict(LEVEL_INSIDE_FRACTION if inside_fraction is None else inside_fraction)
     for lv in levels:
@@ -165,6 +175,7 @@ def make_trials(sizes=PAPER_SIZES, levels=(1, 2), trials: int = 216, seed: int =
     _check("box_half", box_half, 0.0, 2.0)
     _check("stance_distance", stance_distance, 0.0, 5.0)
     _check("goal_bearing", goal_bearing, 0.0, math.pi)
+    _check("switch_tolerance", switch_tolerance, 0.0, 5.0)
     if corridor_axis not in ("random", "push"):
         raise ValueError(f"corridor_axis = {corridor_axis!r}; allowed: random, push")
     check_seed(seed)
@@ -179,7 +190,7 @@ def make_trials(sizes=PAPER_SIZES, levels=(1, 2), trials: int = 216, seed: int =
                 yaw, robot, box, goal, cs, gs, sl = _one_trial(
                     rng, s, bool(inside[k]), box_distance, box_bearing, goal_distance, extent,
                     box_half, stance_distance, goal_bearing=goal_bearing,
-                    corridor_axis=corridor_axis)
+                    corridor_axis=corridor_axis, switch_tolerance=switch_tolerance)
                 # centre the task on the env origin (terrain patch centre)
                 pts = np.stack([robot, box, goal])
                 shift = -0.5 * (pts.min(axis=0) + pts.max(axis=0))
