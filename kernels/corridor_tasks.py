@@ -4,7 +4,8 @@ What a corridor *is* (vertex order, normals, signed distances, the inside test) 
 geometry built from robot, box and sub-goal live in :mod:`kernels.corridor`; this module decides
 *which* corridor an env has: the first one of an episode (``reset_corridor``: drawn for training
 envs, a perpendicular-turn task with probability ``corner_fraction``, a hand-off task with
-probability ``handoff_fraction``, entry 0 of the sequence for external envs) and the next one when the box reaches the local goal (``resample_corridor``).
+probability ``handoff_fraction``, entry 0 of the sequence for external envs) and the next one
+when the box reaches the local goal (``resample_corridor``).
 Conventions and degenerate cases: docs/task.md.
 """
 
@@ -35,7 +36,6 @@ def corridor_axis(d: wp.vec2, u_mix: float, u_angle: float, random_fraction: flo
     if u_mix >= random_fraction:
         return d
     return rotate(d, 2.0 * wp.pi * u_angle - wp.pi)
-
 
 
 @wp.func
