@@ -8,8 +8,8 @@ stance of a walk round by construction (``corridor.walkround_clearance``), at le
 inside. This bench draws the first corridor of ``--resets`` training episodes per setting (the
 curriculum at its last level, as after training) and prints the share of corridors in each bin
 of the evaluation's push-stance breakdown, beside the same shares of a saved Table XI evaluation
-(default: the shipped policy's, ``docs/sample_eval/results_s36.json.gz``, with its success
-rate per bin).
+(default: session 36's shipped policy's, ``docs/sample_eval/results_s36.json.gz``, with its
+success rate per bin; ``results_s37.json.gz`` holds today's beside it).
 
     python bench/stance_room.py --envs 256 --resets 4 --clearance-min none 0 --out /tmp/room
 
