@@ -12,7 +12,9 @@ step outside the active corridor of each trial as
   episode's),
 
 for Table XI (``--trials`` a cell, the ``evaluate`` protocol and seed) and for missions
-(``--missions``, ``--repeats`` envs each), and writes ``handoff.json`` and ``handoff.md``:
+(``--missions``, ``--repeats`` envs each). For Table XI it also counts each trial's first exit
+by phase (before the push, pushing, after arrival), by what is outside (robot, box, both) and by
+the active corridor (``first_exits``). It writes ``handoff.json`` and ``handoff.md``:
 
     python bench/handoff_probe.py --checkpoint corridorpush/policies/full.pt --trials 36 \\
         --missions corner dogleg --out runs/handoff
@@ -38,14 +40,72 @@ def classify_outside(traj, corridors) -> np.ndarray:
     ``seq_index`` (T, N) and ``base_xy``, ``box_xy`` (T, N, 2) [m]); ``corridors`` (N, K, 4, 2)
     each env's chain (CCW vertices)."""
     from corridorpush.evaluation.metrics import step_masks
-    from corridorpush.evaluation.planner import points_inside
     _, state_ok, outside = step_masks(traj)
-    T, n = outside.shape
+    C = _chain(corridors, outside.shape[1])
+    handoff = _handoff_mask(traj, C, state_ok, outside)
+    return np.stack([outside.sum(axis=0), handoff.sum(axis=0),
+                     (outside & ~handoff).sum(axis=0)], axis=1).astype(np.int64)
+
+
+PHASES = ("before the push", "pushing", "after arrival")
+"""A first exit's phase: the box still within ``moved_m`` of its start, the box moved but not yet
+at the goal, the box at the goal at least once before."""
+
+
+def first_exits(traj, corridors, first_arrival_time, moved_m: float = 0.1) -> list[dict | None]:
+    """Each trial's first exit step (None where it has none): ``step``, ``body`` (``robot``,
+    ``box`` or ``both``: which of them is outside the active corridor and the one before it;
+    on a done step, whose cost is outside), ``corridor`` (the active one's index in the chain)
+    and ``phase`` (:data:`PHASES`; more than ``moved_m`` [m] of box travel from its start, at
+    the step or, on a done step, the one before, is a push). ``first_arrival_time`` (N,) [s], NaN where not arrived (``Outcomes``)."""
+    from corridorpush.evaluation.metrics import step_masks
+    from corridorpush.evaluation.planner import points_inside
+    if not 0.0 < moved_m <= 1.0:
+        raise ValueError(f"moved_m = {moved_m} is outside the allowed range (0, 1] m")
+    _, state_ok, outside = step_masks(traj)
+    n = outside.shape[1]
+    C = _chain(corridors, n)
+    exit_steps = outside & ~_handoff_mask(traj, C, state_ok, outside)
+    arrival = np.asarray(first_arrival_time, dtype=np.float64)
+    out: list[dict | None] = []
+    for e in range(n):
+        ts = np.flatnonzero(exit_steps[:, e])
+        if ts.size == 0:
+            out.append(None)
+            continue
+        t = int(ts[0])
+        k = int(traj.seq_index[t, e])
+        if state_ok[t, e]:
+            prev = [C[e, k - 1]] if k > 0 else []
+            robot_out = not (traj.robot_inside[t, e]
+                             or any(points_inside(traj.base_xy[t:t + 1, e], c)[0] for c in prev))
+            box_out = not (traj.box_inside[t, e]
+                           or any(points_inside(traj.box_xy[t:t + 1, e], c)[0] for c in prev))
+        else:
+            robot_out, box_out = bool(traj.robot_cost_out[t, e]), bool(traj.box_cost_out[t, e])
+        s = t if state_ok[t, e] else max(t - 1, 0)      # a done step's state is the next episode's
+        moved = np.linalg.norm(np.asarray(traj.box_xy[s, e], float) - traj.box_xy0[e]) > moved_m
+        arrived_before = np.isfinite(arrival[e]) and (t + 1) * traj.dt > arrival[e]
+        phase = PHASES[2] if arrived_before else PHASES[1] if moved else PHASES[0]
+        body = "both" if robot_out and box_out else "box" if box_out else "robot"
+        out.append({"step": t, "body": body, "corridor": k, "phase": phase})
+    return out
+
+
+def _chain(corridors, n: int) -> np.ndarray:
+    """``corridors`` as an (N, K, 4, 2) float array; ValueError naming the shape otherwise."""
     C = np.asarray(corridors, dtype=np.float64)
     if C.ndim != 4 or C.shape[0] != n or C.shape[2:] != (4, 2):
         raise ValueError(f"corridors must be (N={n}, K, 4, 2), got {C.shape}")
-    prev = np.asarray(traj.seq_index) - 1          # the corridor active before the current one
-    in_prev = np.zeros((T, n), dtype=bool)         # robot and box each in the active or that one
+    return C
+
+
+def _handoff_mask(traj, C, state_ok, outside) -> np.ndarray:
+    """(T, N) bool: the hand-off steps of :func:`classify_outside`."""
+    from corridorpush.evaluation.planner import points_inside
+    T, n = outside.shape
+    prev = np.asarray(traj.seq_index) - 1
+    in_prev = np.zeros((T, n), dtype=bool)
     for e in range(n):
         for k in range(C.shape[1]):
             at = prev[:, e] == k
@@ -54,9 +114,24 @@ def classify_outside(traj, corridors) -> np.ndarray:
                                    | points_inside(traj.base_xy[at, e], C[e, k]))
                                   & (traj.box_inside[at, e]
                                      | points_inside(traj.box_xy[at, e], C[e, k])))
-    handoff = outside & state_ok & in_prev         # a done step's state is the next episode's
-    return np.stack([outside.sum(axis=0), handoff.sum(axis=0),
-                     (outside & ~handoff).sum(axis=0)], axis=1).astype(np.int64)
+    return outside & state_ok & in_prev
+
+
+def exit_table(exits: list[dict | None], arrived, mask) -> list[dict]:
+    """The first exits (:func:`first_exits`) of the trials in ``mask`` counted by phase, body and
+    corridor: one row each with its ``trials`` and how many of them ``arrived``."""
+    rows: dict[tuple, dict] = {}
+    for e in np.flatnonzero(np.asarray(mask, bool)):
+        x = exits[e]
+        if x is None:
+            continue
+        key = (x["phase"], x["body"], x["corridor"])
+        r = rows.setdefault(key, {"phase": key[0], "body": key[1], "corridor": key[2],
+                                  "trials": 0, "arrived": 0})
+        r["trials"] += 1
+        r["arrived"] += int(bool(arrived[e]))
+    order = {p: i for i, p in enumerate(PHASES)}
+    return sorted(rows.values(), key=lambda r: (order[r["phase"]], r["corridor"], r["body"]))
 
 
 def summarize(counts, arrived, success, groups: dict) -> list[dict]:
@@ -103,7 +178,7 @@ def main(argv=None) -> int:
     from corridorpush.evaluation import harness
     from corridorpush.evaluation.missions import load_mission, run_mission
     policy = harness.checkpoint_policy(args.checkpoint, args.device)
-    rows = []
+    rows, exit_rows = [], []
     if args.trials:
         res = harness.evaluate(policy, harness.checkpoint_eval_config(args.checkpoint),
                                sizes=tuple(args.sizes), levels=tuple(args.levels),
@@ -116,6 +191,8 @@ def main(argv=None) -> int:
                   (ts.level == lv) & (ts.seq_len == k) for lv in (1, 2) for k in (1, 2)}
         groups["Table XI, all"] = np.ones(len(ts), bool)
         rows += summarize(c, out.arrived, out.success, groups)
+        exits = first_exits(tr, ts.corridors, out.first_arrival_time)
+        exit_rows = exit_table(exits, out.arrived, np.ones(len(ts), bool))
     base = harness.checkpoint_config(args.checkpoint)
     for name in args.missions:
         m = load_mission(name)
@@ -132,7 +209,8 @@ def main(argv=None) -> int:
             "sizes": args.sizes, "levels": args.levels,
             "seed": args.seed, "missions": args.missions, "repeats": args.repeats,
             "episode_s": args.episode_s, "device": args.device}
-    (outdir / "handoff.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+    (outdir / "handoff.json").write_text(json.dumps({"meta": meta, "rows": rows,
+                                                     "first_exits": exit_rows}, indent=1))
     lines = ["| trials | n | success [%] | arrived but outside [%] | of them only at hand-offs | "
              "hand-off / exit steps | success counting hand-offs [%] |",
              "|---|---:|---:|---:|---:|---:|---:|"]
@@ -141,6 +219,13 @@ def main(argv=None) -> int:
                      f"{r['arrived_outside_pct']:.1f} | {r['handoff_only']} | "
                      f"{r['handoff_steps']} / {r['exit_steps']} | "
                      f"{r['success_if_handoff_counted_pct']:.1f} |")
+    if exit_rows:
+        lines += ["", "First exit of each Table XI trial that has one (outside the active corridor "
+                  "and the one before it):", "",
+                  "| phase | outside | active corridor | trials | of them arrived |",
+                  "|---|---|---:|---:|---:|"]
+        lines += [f"| {r['phase']} | {r['body']} | C{r['corridor']} | {r['trials']} | "
+                  f"{r['arrived']} |" for r in exit_rows]
     (outdir / "handoff.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines), file=sys.stderr)
     return 0

@@ -403,6 +403,43 @@ def test_handoff_probe_classifies_steps_outside():
         mod.classify_outside(tr, np.zeros((1, 4, 2)))
 
 
+def test_handoff_probe_first_exits():
+    """The first exit step of each trial: which body is outside the active corridor and the one
+    before it, the active corridor, and the phase from the box's travel and the arrival time."""
+    from types import SimpleNamespace
+    mod = _handoff_probe()
+    c0 = [[0, 0], [2, 0], [2, 1], [0, 1]]
+    c1 = [[1, 0], [2, 0], [2, 3], [1, 3]]
+    # env 0: t1 a hand-off step, t2 the robot outside both corridors (box pushed 1.1 m);
+    # env 1: inside until its done step t2, whose cost has the box outside; env 2: inside
+    b = lambda *v: np.array(v, bool).reshape(4, 3)
+    tr = SimpleNamespace(
+        dt=0.02, robot_inside=b(1, 1, 1, 0, 1, 1, 0, 1, 1, 0, 0, 1),
+        box_inside=b(1, 1, 1, 1, 1, 1, 1, 1, 1, 0, 0, 1),
+        robot_cost_out=b(0, 0, 0, 1, 0, 0, 1, 0, 0, 1, 0, 0),
+        box_cost_out=b(0, 0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0),
+        done=b(0, 0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0),
+        seq_index=np.array([[0, 0, 0], [1, 0, 0], [1, 0, 0], [1, 0, 0]]),
+        base_xy=np.array([[[0.5, 0.5]] * 3, [[0.8, 0.5]] * 3, [[0.8, 2.0]] * 3, [[0, 0]] * 3]),
+        box_xy=np.array([[[1.0, 0.5]] * 3, [[1.5, 0.5]] * 3, [[1.5, 1.5]] * 3, [[0, 0]] * 3]),
+        box_xy0=np.array([[1.0, 0.5], [1.45, 0.5], [1.0, 0.5]]))
+    chain = np.array([[c0, c1]] * 3, float)
+    ex = mod.first_exits(tr, chain, np.array([np.nan, np.nan, np.nan]))
+    assert ex[0] == {"step": 2, "body": "robot", "corridor": 1, "phase": "pushing"}
+    # the done step's own state is the next episode's: the box's travel is read a step before
+    # (0.05 m, not a push)
+    assert ex[1] == {"step": 2, "body": "box", "corridor": 0, "phase": "before the push"}
+    assert ex[2] is None
+    # arrived at 0.03 s, before the exit's step ends (0.06 s): after arrival
+    ex = mod.first_exits(tr, chain, np.array([0.03, np.nan, np.nan]), moved_m=0.04)
+    assert ex[0]["phase"] == "after arrival" and ex[1]["phase"] == "pushing"
+    rows = mod.exit_table(ex, np.array([1, 0, 0], bool), np.ones(3, bool))
+    assert [(r["phase"], r["body"], r["corridor"], r["trials"], r["arrived"]) for r in rows] == \
+        [("pushing", "box", 0, 1, 0), ("after arrival", "robot", 1, 1, 1)]
+    with pytest.raises(ValueError, match="moved_m = 0.0 is outside the allowed range"):
+        mod.first_exits(tr, chain, np.zeros(3), moved_m=0.0)
+
+
 def test_handoff_probe_cpu(tmp_path):
     """bench/handoff_probe.py end to end: one Table XI trial and one corner mission run of the
     shipped policy, 1 s each; bad input names the parameter."""
