@@ -57,7 +57,8 @@ def first_exits(traj, corridors, first_arrival_time, moved_m: float = 0.1) -> li
     ``box`` or ``both``: which of them is outside the active corridor and the one before it;
     on a done step, whose cost is outside), ``corridor`` (the active one's index in the chain)
     and ``phase`` (:data:`PHASES`; more than ``moved_m`` [m] of box travel from its start, at
-    the step or, on a done step, the one before, is a push). ``first_arrival_time`` (N,) [s], NaN where not arrived (``Outcomes``)."""
+    the step or, on a done step, the one before, is a push). ``first_arrival_time`` (N,) [s],
+    NaN where not arrived (``Outcomes``)."""
     from corridorpush.evaluation.metrics import step_masks
     from corridorpush.evaluation.planner import points_inside
     if not 0.0 < moved_m <= 1.0:
@@ -119,7 +120,8 @@ def _handoff_mask(traj, C, state_ok, outside) -> np.ndarray:
 
 def exit_table(exits: list[dict | None], arrived, mask) -> list[dict]:
     """The first exits (:func:`first_exits`) of the trials in ``mask`` counted by phase, body and
-    corridor: one row each with its ``trials`` and how many of them ``arrived``."""
+    corridor: one row each with its ``trials``, how many of them ``arrived`` and their ``ids``
+    (trial indices, for ``evaluate --plot`` or a closer look)."""
     rows: dict[tuple, dict] = {}
     for e in np.flatnonzero(np.asarray(mask, bool)):
         x = exits[e]
@@ -127,9 +129,10 @@ def exit_table(exits: list[dict | None], arrived, mask) -> list[dict]:
             continue
         key = (x["phase"], x["body"], x["corridor"])
         r = rows.setdefault(key, {"phase": key[0], "body": key[1], "corridor": key[2],
-                                  "trials": 0, "arrived": 0})
+                                  "trials": 0, "arrived": 0, "ids": []})
         r["trials"] += 1
         r["arrived"] += int(bool(arrived[e]))
+        r["ids"].append(int(e))
     order = {p: i for i, p in enumerate(PHASES)}
     return sorted(rows.values(), key=lambda r: (order[r["phase"]], r["corridor"], r["body"]))
 

@@ -147,6 +147,11 @@ class RewardConfig:
     """Below this speed [m/s] a velocity direction is undefined and the cosine terms use 0."""
     only_positive: bool = False
     """Clip the total reward at zero (legged_gym option); off by default."""
+    goal_hold_radius: float = 0.0
+    """[m] While the box centre is closer than this to its local goal, r8-r10 (whose direction is
+    p_goal - p_obj's) take their aligned value, 1: a box resting on its goal gives no direction to
+    walk round to (at a few cm that direction turns with every jiggle of the box). 0: the paper's
+    terms everywhere (default)."""
 
     def scales(self) -> list[float]:
         return [float(getattr(self, n)) for n in REWARD_NAMES]
@@ -157,6 +162,7 @@ class RewardConfig:
         _check_value("reward.base_height_target", self.base_height_target, 0.05, 1.0)
         _check_value("reward.min_speed", self.min_speed, 0.0, 10.0, lo_open=True)
         _check_value("reward.foot_clearance_target", self.foot_clearance_target, -1.0, 1.0)
+        _check_value("reward.goal_hold_radius", self.goal_hold_radius, 0.0, 0.5)
 
 
 @dataclass

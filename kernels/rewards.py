@@ -182,6 +182,7 @@ def compute_reward_terms(
     base_height_target: float,
     foot_clearance_target: float,
     min_speed: float,
+    goal_hold_radius: float,
     # Data in:
     base_pos_in: wp.array(dtype=wp.vec3),
     base_quat_in: wp.array(dtype=wp.quat),
@@ -241,9 +242,15 @@ def compute_reward_terms(
     out[i, R_5] = m_o * perp_reward(safe_cos(phi, v_o, POS_EPS, min_speed))
     out[i, R_6] = m_r * perp_reward(safe_cos(phi, v_r, POS_EPS, min_speed))
     out[i, R_7] = m_o * m_r * align_reward(safe_cos(v_o, v_r, min_speed, min_speed))
-    out[i, R_8] = perp_reward(safe_cos(phi, g_o, POS_EPS, POS_EPS))
-    out[i, R_9] = align_reward(safe_cos(g_r, g_o, POS_EPS, POS_EPS))
-    out[i, R_10] = align_reward(safe_cos(o_r, g_o, POS_EPS, POS_EPS))
+    if wp.length(g_o) < goal_hold_radius:
+        # the box rests on its goal: no direction from p_goal - p_obj to align with
+        out[i, R_8] = 1.0
+        out[i, R_9] = 1.0
+        out[i, R_10] = 1.0
+    else:
+        out[i, R_8] = perp_reward(safe_cos(phi, g_o, POS_EPS, POS_EPS))
+        out[i, R_9] = align_reward(safe_cos(g_r, g_o, POS_EPS, POS_EPS))
+        out[i, R_10] = align_reward(safe_cos(o_r, g_o, POS_EPS, POS_EPS))
     out[i, R_11] = align_reward(safe_cos(o_r, g_r, POS_EPS, POS_EPS))
 
 
@@ -278,7 +285,8 @@ def prepare(cfg: SimConfig, device) -> wp.array:
     r = cfg.reward
     scales = tuple(r.scales())
     # the scalars are in the key only so that a changed config is validated again
-    key = (str(wp.get_device(device)), scales, float(r.base_height_target), float(r.min_speed))
+    key = (str(wp.get_device(device)), scales, float(r.base_height_target), float(r.min_speed),
+           float(r.goal_hold_radius))
     a = _CACHE.get(key)
     if a is None:
         r.validate()
@@ -298,7 +306,7 @@ def launch_rewards(cfg: SimConfig, sim: SimArrays, task: TaskArrays):
     r, s = cfg.reward, sim
     wp.launch(compute_reward_terms, dim=n, device=dev,
               inputs=[float(r.base_height_target), float(r.foot_clearance_target),
-                      float(r.min_speed), s.base_pos, s.base_quat, s.base_lin_vel, s.foot_pos,
+                      float(r.min_speed), float(r.goal_hold_radius), s.base_pos, s.base_quat, s.base_lin_vel, s.foot_pos,
                       s.foot_vel, s.foot_contact_force, s.leg_contact, s.terrain_height, s.actions,
                       s.last_actions, s.last_last_actions, s.box_pos, s.box_lin_vel,
                       task.local_goal],

@@ -237,6 +237,9 @@ def reward_terms(x: dict, cfg: SimConfig) -> dict:
         "r10_pos3": al(_cos(po - pr, pg - po, pe, pe)),
         "r11_pos4": al(_cos(po - pr, pg - pr, pe, pe)),
     }
+    hold = np.linalg.norm(pg - po, axis=1) < rc.goal_hold_radius    # box resting on its goal
+    for name in ("r8_pos1", "r9_pos2", "r10_pos3"):
+        t[name] = np.where(hold, 1.0, t[name])
     assert tuple(t) == REWARD_NAMES
     return t
 

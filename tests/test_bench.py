@@ -434,8 +434,9 @@ def test_handoff_probe_first_exits():
     ex = mod.first_exits(tr, chain, np.array([0.03, np.nan, np.nan]), moved_m=0.04)
     assert ex[0]["phase"] == "after arrival" and ex[1]["phase"] == "pushing"
     rows = mod.exit_table(ex, np.array([1, 0, 0], bool), np.ones(3, bool))
-    assert [(r["phase"], r["body"], r["corridor"], r["trials"], r["arrived"]) for r in rows] == \
-        [("pushing", "box", 0, 1, 0), ("after arrival", "robot", 1, 1, 1)]
+    assert [(r["phase"], r["body"], r["corridor"], r["trials"], r["arrived"], r["ids"])
+            for r in rows] == [("pushing", "box", 0, 1, 0, [1]),
+                               ("after arrival", "robot", 1, 1, 1, [0])]
     with pytest.raises(ValueError, match="moved_m = 0.0 is outside the allowed range"):
         mod.first_exits(tr, chain, np.zeros(3), moved_m=0.0)
 

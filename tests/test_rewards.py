@@ -25,9 +25,11 @@ def _run(x, cfg, device="cpu"):
 
 
 @pytest.mark.parametrize("device", DEVICES)
-@pytest.mark.parametrize("preset", ["full", "noa", "only_positive"])
+@pytest.mark.parametrize("preset", ["full", "noa", "only_positive", "goal_hold"])
 def test_matches_reference(device, preset):
     cfg = noa(num_envs=8) if preset == "noa" else SimConfig(num_envs=8)
+    if preset == "goal_hold":
+        cfg.reward.goal_hold_radius = 0.5                # the coincident goals and a few more
     if preset == "only_positive":
         cfg.reward.only_positive = True
         cfg.reward.action_rate = 0.5                     # push some totals below zero
@@ -165,6 +167,34 @@ def test_zero_velocities_give_no_nan():
     x["base_pos"][:, :2] = x["local_goal"]               # every point coincident, nothing moves
     terms, total = _run(x, SimConfig(num_envs=2))
     assert np.isfinite(terms).all() and np.isfinite(total).all()
+
+
+def test_goal_hold_radius():
+    """Within reward.goal_hold_radius of its goal the box gives r8-r10 no direction: they take
+    their aligned value 1 wherever the robot stands; outside it, and at radius 0, the paper's
+    terms."""
+    x = ref.neutral_inputs(3)
+    # box 0.03 m from its goal (1, 0), robot beside the box (0.97, 0.5) facing +x: r9 and r10
+    # are exp(2 cos - 2) of ~90 degrees, r8 exp(-2 |cos|) of ~0 degrees
+    for e, d in enumerate((0.03, 0.03, 0.2)):
+        x["local_goal"][e] = (1.0, 0.0)
+        x["box_pos"][e, :2] = (1.0 - d, 0.0)
+        x["base_pos"][e, :2] = (1.0 - d, 0.5)
+    cols = [K["r8_pos1"], K["r9_pos2"], K["r10_pos3"]]
+    paper, _ = _run(x, SimConfig(num_envs=3))
+    assert (paper[:, cols] < 0.5).all()                  # the robot is where they pay little
+    cfg = SimConfig(num_envs=3)
+    cfg.reward.goal_hold_radius = 0.1
+    held, _ = _run(x, cfg)
+    np.testing.assert_allclose(held[:2, cols], 1.0)
+    np.testing.assert_allclose(held[2], paper[2], atol=1e-6)      # 0.2 m: outside the radius
+    others = [k for k in range(len(REWARD_NAMES)) if k not in cols]
+    np.testing.assert_allclose(held[:, others], paper[:, others], atol=1e-6)
+    for bad in (-0.01, 0.51):
+        cfg.reward.goal_hold_radius = bad
+        sim, task = ref.to_warp(x, cfg, "cpu")
+        with pytest.raises(ValueError, match="reward.goal_hold_radius"):
+            rewards.launch_rewards(cfg, sim, task)
 
 
 def test_bad_input_raises():
