@@ -306,10 +306,10 @@ def launch_rewards(cfg: SimConfig, sim: SimArrays, task: TaskArrays):
     r, s = cfg.reward, sim
     wp.launch(compute_reward_terms, dim=n, device=dev,
               inputs=[float(r.base_height_target), float(r.foot_clearance_target),
-                      float(r.min_speed), float(r.goal_hold_radius), s.base_pos, s.base_quat, s.base_lin_vel, s.foot_pos,
-                      s.foot_vel, s.foot_contact_force, s.leg_contact, s.terrain_height, s.actions,
-                      s.last_actions, s.last_last_actions, s.box_pos, s.box_lin_vel,
-                      task.local_goal],
+                      float(r.min_speed), float(r.goal_hold_radius), s.base_pos, s.base_quat,
+                      s.base_lin_vel, s.foot_pos, s.foot_vel, s.foot_contact_force,
+                      s.leg_contact, s.terrain_height, s.actions, s.last_actions,
+                      s.last_last_actions, s.box_pos, s.box_lin_vel, task.local_goal],
               outputs=[task.reward_terms])
     wp.launch(sum_rewards, dim=n, device=dev,
               inputs=[scales, float(cfg.policy_dt), int(bool(r.only_positive)), task.reward_terms],
