@@ -60,13 +60,13 @@ def first_exits(traj, corridors, first_arrival_time, moved_m: float = 0.1) -> li
     the step or, on a done step, the one before, is a push). ``first_arrival_time`` (N,) [s],
     NaN where not arrived (``Outcomes``)."""
     from corridorpush.evaluation.metrics import step_masks
-    from corridorpush.evaluation.planner import points_inside
     if not 0.0 < moved_m <= 1.0:
         raise ValueError(f"moved_m = {moved_m} is outside the allowed range (0, 1] m")
     _, state_ok, outside = step_masks(traj)
     n = outside.shape[1]
     C = _chain(corridors, n)
-    exit_steps = outside & ~_handoff_mask(traj, C, state_ok, outside)
+    robot_prev, box_prev = _in_previous(traj, C)
+    exit_steps = outside & ~_handoff_mask(traj, C, state_ok, outside, (robot_prev, box_prev))
     arrival = np.asarray(first_arrival_time, dtype=np.float64)
     out: list[dict | None] = []
     for e in range(n):
@@ -77,11 +77,8 @@ def first_exits(traj, corridors, first_arrival_time, moved_m: float = 0.1) -> li
         t = int(ts[0])
         k = int(traj.seq_index[t, e])
         if state_ok[t, e]:
-            prev = [C[e, k - 1]] if k > 0 else []
-            robot_out = not (traj.robot_inside[t, e]
-                             or any(points_inside(traj.base_xy[t:t + 1, e], c)[0] for c in prev))
-            box_out = not (traj.box_inside[t, e]
-                           or any(points_inside(traj.box_xy[t:t + 1, e], c)[0] for c in prev))
+            robot_out = not (traj.robot_inside[t, e] or robot_prev[t, e])
+            box_out = not (traj.box_inside[t, e] or box_prev[t, e])
         else:
             robot_out, box_out = bool(traj.robot_cost_out[t, e]), bool(traj.box_cost_out[t, e])
         s = t if state_ok[t, e] else max(t - 1, 0)      # a done step's state is the next episode's
@@ -101,21 +98,28 @@ def _chain(corridors, n: int) -> np.ndarray:
     return C
 
 
-def _handoff_mask(traj, C, state_ok, outside) -> np.ndarray:
-    """(T, N) bool: the hand-off steps of :func:`classify_outside`."""
+def _in_previous(traj, C) -> tuple[np.ndarray, np.ndarray]:
+    """(T, N) bool each: robot base, box centre inside the corridor before the active one in the
+    chain (False while the first one is active)."""
     from corridorpush.evaluation.planner import points_inside
-    T, n = outside.shape
-    prev = np.asarray(traj.seq_index) - 1
-    in_prev = np.zeros((T, n), dtype=bool)
-    for e in range(n):
+    prev = np.asarray(traj.seq_index) - 1          # the corridor active before the current one
+    robot_prev = np.zeros(prev.shape, dtype=bool)
+    box_prev = np.zeros(prev.shape, dtype=bool)
+    for e in range(prev.shape[1]):
         for k in range(C.shape[1]):
             at = prev[:, e] == k
             if at.any():
-                in_prev[at, e] = ((traj.robot_inside[at, e]
-                                   | points_inside(traj.base_xy[at, e], C[e, k]))
-                                  & (traj.box_inside[at, e]
-                                     | points_inside(traj.box_xy[at, e], C[e, k])))
-    return outside & state_ok & in_prev
+                robot_prev[at, e] = points_inside(traj.base_xy[at, e], C[e, k])
+                box_prev[at, e] = points_inside(traj.box_xy[at, e], C[e, k])
+    return robot_prev, box_prev
+
+
+def _handoff_mask(traj, C, state_ok, outside, prev=None) -> np.ndarray:
+    """(T, N) bool: the hand-off steps of :func:`classify_outside` (``prev``: the
+    :func:`_in_previous` masks, computed here when not given)."""
+    robot_prev, box_prev = _in_previous(traj, C) if prev is None else prev
+    in_prev = (traj.robot_inside | robot_prev) & (traj.box_inside | box_prev)
+    return outside & state_ok & in_prev         # a done step's state is the next episode's
 
 
 def exit_table(exits: list[dict | None], arrived, mask) -> list[dict]:

@@ -176,8 +176,8 @@ def store_handoff_task(env: int, u_l1: float, u_l2: float, u_turn: float, u_app:
     walks round it first) for L1 ~ U[0.8, 1.6] m to the local goal c, then along e = d0 turned
     by theta ~ U[-turn_max, turn_max] for L2 ~ U[0.8, 2.0] m to the final goal g. Corridor 0
     holds robot, box, c and the walk round the box (walkround_bounds, s_walk = box half +
-    clearance, 0 with clearance 0: none) in the d0 frame; corridor 1 holds c, g and only the pushing stance
-    c - stance d0 in the e frame. Both are grown by m. Where the robot really stands at the
+    clearance, 0 with clearance 0: none) in the d0 frame; corridor 1 holds c, g and only the
+    pushing stance c - stance d0 in the e frame. Both are grown by m. Where the robot really stands at the
     switch is up to the policy. Returns the sequence length 2."""
     d0 = rotate(push_direction(p_r, p_obj, p_obj), approach_max * (2.0 * u_app - 1.0))
     c = p_obj + (0.8 + 0.8 * u_l1) * d0
@@ -267,9 +267,8 @@ def reset_corridor(
                                                  seq_vertices_out, seq_goals_out)
         else:
             u4 = wp.randf(state)
-            s_walk = float(0.0)  # no walk round with clearance 0, as for training corridors
-            if walkround_clearance > 0.0:
-                s_walk = wp.max(half + walkround_clearance, 0.0)
+            # no walk round with clearance 0, as for training corridors
+            s_walk = wp.where(walkround_clearance > 0.0, half + walkround_clearance, 0.0)
             seq_len_out[env] = store_handoff_task(env, u1, u2, u3, u4, m, handoff_turn,
                                                   handoff_approach, handoff_stance, s_walk, p_r,
                                                   p_obj, final_goal, corridor_out,

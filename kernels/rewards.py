@@ -233,7 +233,8 @@ def compute_reward_terms(
     o_r = p_o - p_r                      # robot -> object
     g_r = p_g - p_r                      # robot -> goal
 
-    out[i, R_1] = wp.exp(-wp.length(g_o))                               # exp(-|p_g - p_o|)
+    d_go = wp.length(g_o)
+    out[i, R_1] = wp.exp(-d_go)                                         # exp(-|p_g - p_o|)
     m_o = moving(v_o, min_speed)
     m_r = moving(v_r, min_speed)
     out[i, R_2] = m_o * align_reward(safe_cos(g_o, v_o, POS_EPS, min_speed))
@@ -242,7 +243,7 @@ def compute_reward_terms(
     out[i, R_5] = m_o * perp_reward(safe_cos(phi, v_o, POS_EPS, min_speed))
     out[i, R_6] = m_r * perp_reward(safe_cos(phi, v_r, POS_EPS, min_speed))
     out[i, R_7] = m_o * m_r * align_reward(safe_cos(v_o, v_r, min_speed, min_speed))
-    if wp.length(g_o) < goal_hold_radius:
+    if d_go < goal_hold_radius:
         # the box rests on its goal: no direction from p_goal - p_obj to align with
         out[i, R_8] = 1.0
         out[i, R_9] = 1.0
