@@ -177,8 +177,8 @@ def store_handoff_task(env: int, u_l1: float, u_l2: float, u_turn: float, u_app:
     by theta ~ U[-turn_max, turn_max] for L2 ~ U[0.8, 2.0] m to the final goal g. Corridor 0
     holds robot, box, c and the walk round the box (walkround_bounds, s_walk = box half +
     clearance, 0 with clearance 0: none) in the d0 frame; corridor 1 holds c, g and only the
-    pushing stance c - stance d0 in the e frame. Both are grown by m. Where the robot really stands at the
-    switch is up to the policy. Returns the sequence length 2."""
+    pushing stance c - stance d0 in the e frame. Both are grown by m. Where the robot really
+    stands at the switch is up to the policy. Returns the sequence length 2."""
     d0 = rotate(push_direction(p_r, p_obj, p_obj), approach_max * (2.0 * u_app - 1.0))
     c = p_obj + (0.8 + 0.8 * u_l1) * d0
     e = rotate(d0, turn_max * (2.0 * u_turn - 1.0))
