@@ -4,10 +4,11 @@ Every Full policy shipped since session 28 was evaluated on the same 1 296 Table
 cell, seed 0, CPU) and its evaluation saved in ``docs/sample_eval/results_s<N>.json.gz``. This
 script reads those files and plots success and arrival against the lineage's training clock
 (``train_wall_s`` of ``corridorpush/policies/full.json`` when each was shipped: one run's wall
-clock; from iteration 3800 on the run shared its H100 with two others, so the GPU time spent is
-about three times the clock's growth there), and writes the Markdown table of docs/results.md:
+clock; from iteration 3800 on the run shared its GPU with one or two others, so the GPU time
+spent is two to three times the clock's growth there), and writes the Markdown table of
+docs/results.md:
 
-    python bench/lineage_curve.py --out docs/sample_eval/lineage_s37.png
+    python bench/lineage_curve.py --out docs/sample_eval/lineage_s39.png
 
 Up to session 36 the trials are those of the protocol of sessions 28-36, in which 23 of the 1 296
 could be won by no policy (a box starting at its local goal; docs/evaluation.md); from session 37
@@ -41,7 +42,8 @@ LINEAGE = [
     ("35", "average, 7050-8107", 97.4, "results_s35.json.gz", "full"),
     ("36", "average, 8600-9714", 119.8, "results_s36.json.gz", "full"),
     ("36 (37's protocol)", "average, 8600-9714", 119.8, "results_s37.json.gz", "ship36"),
-    ("37", "average of 36's and 10150-10700", None, "results_s37.json.gz", "full"),
+    ("37-38", "average of 36's and 10150-10700", 134.1, "results_s37.json.gz", "full"),
+    ("39", "average of 37's and hold 11300-12750", None, "results_s39.json.gz", "full"),
 ]
 
 
@@ -122,7 +124,7 @@ def plot(rows: list[dict], out: Path, paper_mean: float = 84.6) -> None:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0], allow_abbrev=False)
-    p.add_argument("--out", type=Path, default=SAMPLE / "lineage_s37.png", help="PNG to write")
+    p.add_argument("--out", type=Path, default=SAMPLE / "lineage_s39.png", help="PNG to write")
     p.add_argument("--sample", type=Path, default=SAMPLE,
                    help="folder of the saved evaluations (results_s<N>.json.gz)")
     args = p.parse_args(argv)

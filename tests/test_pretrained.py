@@ -49,10 +49,11 @@ def test_main_job_runs_the_shipped_policy(tmp_path):
 
 # A straight push on flat ground: robot 0.7 m behind a 0.4 m, 4 kg cube, goal 2 m ahead, one
 # 1.2 m wide corridor that reaches 0.8 m past the goal, a 10 s episode. Seed 0, four envs (four
-# noise streams). The policy shipped since session 37 (half session 36's average, half a kappa-2
-# run's) passes at this seed (CPU). Measured with session 36's weight average of fourteen
-# snapshots on seeds 0-9 x 4 envs: 40 of 40 runs met every condition below (arrival at 2.4-2.6 s,
-# robot and box inside the corridor for all 10 s, the box 0.02-0.07 m from the goal at the end;
+# noise streams). The policy shipped since session 39 (half session 37's, half a goal-hold run's
+# average) on seeds 0-9 x 4 envs (CPU): 40 of 40 runs met every condition below (arrival at
+# 2.60-2.78 s, robot and box inside the corridor for all 10 s, the box 0.03-0.09 m from the goal
+# at the end). Session 37's (half session 36's average, half a kappa-2 run's) passed at seed 0;
+# session 36's weight average of fourteen snapshots: 40 of 40 (2.4-2.6 s, 0.02-0.07 m);
 # session 35's average: 40 of 40, 2.5-2.7 s, 0.01-0.06 m;
 # session 34's average: 40 of 40, 2.6-3.0 s, 0.03-0.08 m; session 32's: 40 of 40, 2.8-3.0 s,
 # 0.00-0.04 m; iteration 3800: 40 of 40, 2.9-3.3 s, 0.02-0.07 m; 1594: 40 of 40, 2.4-2.6 s,
@@ -86,8 +87,9 @@ def test_shipped_policy_pushes_the_box_to_the_goal_inside_the_corridor():
 def test_shipped_policy_passes_the_perpendicular_turn_with_a_later_hand_off():
     """The corner mission (the paper's failure case, corridors from its file) with the next
     corridor handed over when the box is 0.15 m from the turn (corridor.goal_tolerance; default
-    0.25 m): measured on seeds 0-4 x 4 envs with the policy shipped since session 37, 20 of 20 runs
-    reached the goal at 8.94-9.44 s with no step outside a corridor; with session 36's, 20 of 20 runs
+    0.25 m): measured on seeds 0-4 x 4 envs with the policy shipped since session 39, 20 of 20 runs
+    reached the goal at 9.20-9.64 s with no step outside a corridor; with session 37's, 20 of 20
+    at 8.94-9.44 s; with session 36's, 20 of 20 runs
     reached the goal at 8.82-9.42 s with no step outside a corridor (with the default hand-off
     0 of 20, 3-15 steps outside; session 35's average: 20 of 20 at 9.00-9.82 s, and 0 of 20
     with 3-9 steps outside; session 34's average: 20 of 20 at 9.98-10.64 s, and 0 of 20
