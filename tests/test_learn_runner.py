@@ -80,7 +80,7 @@ def test_warm_start_from_a_policy_checkpoint(tmp_path):
     torch.save(ckpt_io.policy_checkpoint(full), tmp_path / "policy.pt")
     torch.save(ckpt_io.actor_snapshot(full), tmp_path / "actor.pt")
     warm = make_runner(seed=5, env_seed=9)
-    with pytest.warns(UserWarning, match="policy-only"):
+    with pytest.warns(UserWarning, match="policy-only.*fresh optimizer at train.learning_rate"):
         warm.load(tmp_path / "policy.pt")
     assert warm.iteration == 3 and warm.env_steps == first.env_steps
     for key, value in first.policy.state_dict().items():

@@ -382,7 +382,10 @@ class OnPolicyRunner:
             # streams for this rank
             if self.rank == 0 and warm:
                 warnings.warn(f"checkpoint {path} is policy-only: networks and normalisers "
-                              "restored, fresh optimizer, envs and curriculum from the config")
+                              "restored, a fresh optimizer at train.learning_rate = "
+                              f"{self.alg.learning_rate:g} (at 1e-3 its first update moves a "
+                              "trained policy far: docs/training.md, warm starts), envs and "
+                              "curriculum from the config")
             elif self.rank == 0:
                 warnings.warn(f"checkpoint {path} holds {saved_envs} envs, this run has "
                               f"{self.num_envs}: the learner state is restored, the envs "
