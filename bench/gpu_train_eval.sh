@@ -32,7 +32,8 @@
 #                     command still resumes them: room for more snapshots with three runs
 #                     (SNAPSHOTS=4 brings back about 36 MB; with the learners, SNAPSHOTS=2 60 MB)
 #   PROFILE_TRAIN=1   bench/profile_train.py at $ENVS envs: env steps alone against the training's
-#                     collection and update (the run's SETS, picked variant and RESUME_FROM)
+#                     collection and update (the run's SETS, picked variant and RESUME_FROM), the
+#                     lines that synchronise; PROFILE_TRAIN=graph also times train.graph_update
 #   EVAL="full noc"   Table XI for these runs (216 trials per cell), PLAY=1 the missions (Full)
 #   PACK_CACHE=1      bring Warp's kernel cache back in parts (carry them as .warpcache_a, ... next time,
 #                     in staging calls that run bench/stage_carry.sh)
@@ -102,10 +103,11 @@ if [ -n "${PROFILE_TRAIN:-}" ]; then
   # where a training iteration's time goes (bench/profile_train.py), with the run's config
   pt=(); for kv in ${SETS:-} $(cat /tmp/train_sets 2>/dev/null); do pt+=(--set "$kv"); done
   [ -n "${RESUME_FROM:-}" ] && pt+=(--checkpoint "$RESUME_FROM")
+  [ "$PROFILE_TRAIN" = graph ] && pt+=(--graph-update)
   timeout $(( $(left) < 240 ? $(left) : 240 )) python3 bench/profile_train.py --device $DEV --envs $ENVS --preset "${PRESET:-full}" \
       --iterations 3 --out /tmp/bench/profile_train "${pt[@]}" > /tmp/logs/profile_train.log 2>&1
   echo "profile_train exit $? ($(elapsed) s)" | tee -a "$SUM"
-  grep -a "^|\|share\|^\* \|sanity" /tmp/logs/profile_train.log | head -n 16 | tee -a "$SUM"
+  grep -a "^|\|share\|^\* \|sanity" /tmp/logs/profile_train.log | head -n 40 | tee -a "$SUM"
 fi
 if [ -n "${BENCH:-}${VARIANTS:-}${PROFILE:-}${PROFILE_TRAIN:-}" ]; then
   echo "warp kernel cache: $n_cached modules before the benchmarks, $(find "$WARP_CACHE_PATH" -name "*.cubin" 2>/dev/null | wc -l)" \

@@ -1,7 +1,7 @@
 """Where a training iteration's time goes: the env steps, the learner's work around them, the update.
 
     python bench/profile_train.py --device cuda:0 --envs 4096 --iterations 3 \
-        --checkpoint corridorpush/policies/full.pt --out prof_train
+        --checkpoint corridorpush/policies/full.pt --out prof_train [--graph-update]
 
 ``bench/env_steps.py`` times ``Sim.step`` alone (random actions, no learner). In training the
 same 24 steps of an iteration also run the policy (sampling, values, cost values), the storage
@@ -19,7 +19,11 @@ run:
 * under ``torch.profiler`` (one more iteration): the host-side operators by self CPU time and
   the calls that make the host wait for the GPU (``cudaStreamSynchronize``,
   ``cudaDeviceSynchronize``, ``cudaEventSynchronize``, blocking ``cudaMemcpy``): each of these
-  in the collection loop stalls the pipeline once per step.
+  in the collection loop stalls the pipeline once per step;
+* under ``torch.cuda.set_sync_debug_mode`` (one more iteration, CUDA): the Python lines whose
+  torch operators synchronised, with counts;
+* with ``--graph-update``: as many iterations again with ``train.graph_update`` on (each
+  minibatch step of the update replayed as a captured CUDA graph), side by side.
 
 Writes ``profile_train.json`` and ``profile_train.md`` under ``--out``. Runs on a CPU too (no
 CUDA rows then).
@@ -106,6 +110,37 @@ def profile_iteration(runner) -> dict:
             "host_waits": waits}
 
 
+def sync_sites(runner, depth: int = 4) -> list[dict]:
+    """One ``learn`` iteration under ``torch.cuda.set_sync_debug_mode("warn")``: every torch
+    operator that makes the host wait for the GPU warns, and the warning's Python stack (its
+    last ``depth`` frames outside torch) names the line that called it. Returns the call sites
+    by count (none on a CPU; Warp's own waits do not warn)."""
+    if runner.device.type != "cuda":
+        return []
+    import traceback
+    import warnings
+    sites: dict[str, dict] = {}
+
+    def hook(message, category, filename, lineno, file=None, line=None):
+        if "synchroniz" not in str(message):
+            return
+        frames = [f for f in traceback.extract_stack()[:-1] if "/torch/" not in f.filename
+                  and "/warnings.py" not in f.filename][-depth:]
+        key = " <- ".join(f"{os.path.basename(f.filename)}:{f.lineno}" for f in reversed(frames))
+        rec = sites.setdefault(key, {"site": key, "calls": 0, "message": str(message)[:120]})
+        rec["calls"] += 1
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("always")
+        warnings.showwarning = hook
+        torch.cuda.set_sync_debug_mode("warn")
+        try:
+            runner.learn(1)
+        finally:
+            torch.cuda.set_sync_debug_mode(0)
+    return sorted(sites.values(), key=lambda r: -r["calls"])
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(allow_abbrev=False, description=__doc__.split("\n\n")[0])
     p.add_argument("--device", default="cuda:0")
@@ -117,6 +152,9 @@ def main(argv=None) -> int:
                         "preset, fresh networks)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="sim.<field>=... or train.<field>=... (as corridorpush train --set)")
+    p.add_argument("--graph-update", action="store_true",
+                   help="after the eager iterations, time as many with train.graph_update on "
+                        "(each minibatch step replayed as a CUDA graph), side by side")
     p.add_argument("--out", default=None)
     args = p.parse_args(argv)
     if args.envs < 1 or args.iterations < 1:
@@ -139,6 +177,22 @@ def main(argv=None) -> int:
     learn = sorted(r["learn_time"] for r in recs)
     med = lambda xs: xs[len(xs) // 2]   # noqa: E731
     prof = profile_iteration(runner)
+    prof["sync_sites"] = sync_sites(runner)
+    graphed = None
+    if args.graph_update:
+        was = runner.alg.graph_update
+        runner.alg.graph_update = True
+        try:
+            runner.learn(1)                # captures the minibatch step
+            g_recs = runner.learn(args.iterations)
+            graphed = {"learn_s": med(sorted(r["learn_time"] for r in g_recs)),
+                       "collection_s": med(sorted(r["collection_time"] for r in g_recs)),
+                       "approx_kl": [r["approx_kl"] for r in g_recs],
+                       "skipped_updates": sum(r["skipped_updates"] for r in g_recs)}
+        except Exception as e:   # a capture that fails is a result too
+            graphed = {"error": f"{type(e).__name__}: {e}"[:400]}
+        runner.alg.graph_update = was
+    prof["graph_update"] = graphed
     n = args.envs
     res = {"device": torch.cuda.get_device_name(runner.device) if runner.device.type == "cuda"
            else "cpu", "envs": n, "steps_per_iteration": n_steps,
@@ -163,6 +217,16 @@ def main(argv=None) -> int:
               prof["host_waits"].items()] or ["* none"]
     lines += ["", "| operator | calls | self CPU [ms] |", "|---|---:|---:|"]
     lines += [f"| `{o['op']}` | {o['calls']} | {o['self_cpu_ms']:.1f} |" for o in prof["top_ops"]]
+    if runner.device.type == "cuda":
+        lines += ["", "torch operators that synchronised in one iteration (call site, innermost "
+                  "first):", ""]
+        lines += [f"* {r['calls']} x `{r['site']}`" for r in prof["sync_sites"]] or ["* none"]
+    if graphed is not None:
+        lines += ["", "With `train.graph_update` (same run, after the rows above):", ""]
+        lines += ([f"* error: {graphed['error']}"] if "error" in graphed else
+                  [f"* update {graphed['learn_s']:.3f} s an iteration (eager {med(learn):.3f} s), "
+                   f"collection {graphed['collection_s']:.3f} s; "
+                   f"{graphed['skipped_updates']} minibatch steps skipped"])
     text = "\n".join(lines)
     print(text, flush=True)
     write_result_files(args.out, "profile_train", res, text)

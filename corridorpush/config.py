@@ -258,6 +258,13 @@ class TrainConfig:
     ``allow_tf32``; set for the process by the runner). The PPO update is 20 mini-batch steps of
     three 512-256-128 MLPs over 24 576 samples, about 3 TFLOP an iteration: some 50 ms at an
     H100's plain-FP32 rate. The Sim does not use torch matmuls."""
+    graph_update: bool = False
+    """On CUDA, replay each minibatch step of the PPO update (gather, losses, backward, clip,
+    learning-rate rule, Adam) as one captured CUDA graph instead of hundreds of kernel launches
+    from Python (``PPO._static_steps``; on a CPU the same static step runs eagerly). Session 40
+    measured the eager update at 0.215 s an iteration on an H100 (20 minibatches, 9 590 kernel
+    launches an iteration with the collection): host-bound, since its arithmetic is some 3 TFLOP.
+    Off by default until timed on a GPU; not with several ranks."""
 
     def validate(self) -> "TrainConfig":
         check_int("train.num_steps_per_env", self.num_steps_per_env, 1, 10000)

@@ -94,12 +94,16 @@ def test_profile_train_cpu(tmp_path):
     assert mod.main(["--device", "cpu", "--envs", "2", "--iterations", "1",
                      "--checkpoint", str(ROOT / "corridorpush" / "policies" / "full.pt"),
                      "--set", "sim.corridor.curriculum=false", "--set", "train.num_steps_per_env=4",
-                     "--out", str(tmp_path)]) == 0
+                     "--graph-update", "--out", str(tmp_path)]) == 0
     r = json.loads((tmp_path / "profile_train.json").read_text())
     assert r["device"] == "cpu" and r["envs"] == 2 and r["steps_per_iteration"] == 4
     assert r["steps_only_s"] > 0 and r["collection_s"] > 0 and r["learn_s"] > 0
     assert r["top_ops"] and all(o["calls"] > 0 for o in r["top_ops"])
-    assert "| update |" in (tmp_path / "profile_train.md").read_text()
+    assert r["sync_sites"] == []                   # CUDA only
+    g = r["graph_update"]                          # on a CPU the static step runs eagerly
+    assert "error" not in g and g["learn_s"] > 0 and g["skipped_updates"] == 0
+    md = (tmp_path / "profile_train.md").read_text()
+    assert "| update |" in md and "With `train.graph_update`" in md
     with pytest.raises(SystemExit, match="--envs 0"):
         mod.main(["--device", "cpu", "--envs", "0"])
     with pytest.raises(ValueError, match="keys start with sim. or train."):

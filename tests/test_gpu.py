@@ -73,3 +73,61 @@ def test_stream_waits_have_a_cuda_context_on_a_fresh_thread():
     assert r.returncode == 0, r.stderr[-2000:]
     assert "CUDA error" not in r.stdout + r.stderr, (r.stdout + r.stderr)[-2000:]
     assert "base height" in r.stdout
+
+
+def _cuda_ppo(graph: bool):
+    from corridorpush.config import TrainConfig
+    from corridorpush.learn.modules import ActorCritic, CostCritic
+    from corridorpush.learn.ppo import PPO
+    torch.manual_seed(0)
+    cfg = TrainConfig(actor_hidden_dims=(64, 32), critic_hidden_dims=(64, 32),
+                      num_steps_per_env=8, num_mini_batches=4, num_learning_epochs=2,
+                      cat_p_max=(0.1, 0.1), graph_update=graph)
+    pol, cc = ActorCritic(6, 7, 3, (64, 32), (64, 32)), CostCritic(7, 2, (64, 32))
+    alg = PPO(pol.cuda(), cc.cuda(), cfg, [0.0, 0.0], "cuda:0")
+    alg.init_storage(32, 6, 7, 3)
+    return alg
+
+
+def _cuda_fill(alg, seed: int):
+    g = torch.Generator(device="cuda:0").manual_seed(seed)
+    torch.manual_seed(seed)
+    r = lambda *s: torch.randn(*s, device="cuda:0", generator=g)   # noqa: E731
+    with torch.inference_mode():
+        for _ in range(alg.cfg.num_steps_per_env):
+            alg.act(r(32, 6), r(32, 7))
+            alg.process_env_step(r(32), r(32, 2).abs(), torch.zeros(32, dtype=torch.bool,
+                                 device="cuda:0"), torch.zeros(32, dtype=torch.bool,
+                                 device="cuda:0"))
+        alg.compute_returns(r(32, 7))
+
+
+def test_graph_update_replays_the_eager_update():
+    """train.graph_update: each minibatch step replayed as a captured CUDA graph takes the
+    eager update's steps (parameters, learning rate, losses), over two updates with a changed
+    kappa, and again after an optimizer state load (which makes it capture anew)."""
+    torch.backends.cuda.matmul.allow_tf32 = False
+    eager, graph = _cuda_ppo(False), _cuda_ppo(True)
+    for it, seed in ((0, 1), (5, 2)):
+        outs = []
+        for alg in (eager, graph):
+            _cuda_fill(alg, seed)
+            torch.manual_seed(10 + seed)             # the same minibatch permutations
+            outs.append(alg.update(iteration=it))
+        assert isinstance(graph._graph, torch.cuda.CUDAGraph)
+        a, b = outs
+        assert a["skipped_updates"] == b["skipped_updates"] == 0
+        assert a["learning_rate"] == pytest.approx(b["learning_rate"], rel=1e-6)
+        for key in ("surrogate", "value_function", "approx_kl", "cost_value_function"):
+            assert a[key] == pytest.approx(b[key], rel=1e-4, abs=1e-6), key
+    for p, q in zip(eager.params, graph.params):
+        torch.testing.assert_close(p, q, rtol=1e-4, atol=1e-6)
+    graph.load_state_dict(eager.state_dict())
+    assert graph._graph is None
+    for alg in (eager, graph):
+        _cuda_fill(alg, 3)
+        torch.manual_seed(13)
+        alg.update(iteration=6)
+    for p, q in zip(eager.params, graph.params):
+        torch.testing.assert_close(p, q, rtol=1e-4, atol=1e-6)
+    torch.backends.cuda.matmul.allow_tf32 = True

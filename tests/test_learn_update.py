@@ -114,9 +114,66 @@ def test_update_reads_the_device_back_twice(monkeypatch):
             counts[_name] = counts.get(_name, 0) + 1
             return _orig(self, *a, **k)
         monkeypatch.setattr(torch.Tensor, name, counted)
-    for minibatches in (2, 4):
-        alg = _ppo(num_steps_per_env=8, num_mini_batches=minibatches, num_learning_epochs=3)
+    for minibatches, graph in ((2, False), (4, False), (4, True)):
+        alg = _ppo(num_steps_per_env=8, num_mini_batches=minibatches, num_learning_epochs=3,
+                   graph_update=graph)
         _fill(alg)
         counts.clear()
         alg.update(iteration=0)
         assert sum(counts.values()) == 2, counts       # rollout finiteness, the mean losses
+
+
+def _static_pair(nan_calls=(), **kw):
+    """Two learners on the same rollout and minibatches, the second with ``graph_update`` (on
+    the CPU: the static-buffer step run eagerly, the body a CUDA graph replays)."""
+    alg, ref, indices = _pair(**kw)
+    ref.graph_update = True
+    _nan_on(alg, nan_calls)
+    _nan_on(ref, nan_calls)
+    return alg, ref, indices
+
+
+@pytest.mark.parametrize("nan_calls", [(), (0, 3)])
+@pytest.mark.parametrize("desired_kl", [0.01, 1e-6])
+def test_static_buffer_steps_equal_the_eager_update(nan_calls, desired_kl):
+    alg, static, indices = _static_pair(nan_calls, desired_kl=desired_kl)
+    a = alg.update(iteration=0, indices=indices)
+    b = static.update(iteration=0, indices=indices)
+    assert static._graph == "eager" and static._g["idx"].numel() == indices[0].numel()
+    assert a == b                                 # losses, lr, skips: the same floats
+    for p, q in zip(alg.params, static.params):
+        assert torch.equal(p, q)
+    for p, q in zip(alg.params, static.params):
+        sa, sb = alg.optimizer.state[p], static.optimizer.state[q]
+        assert all(torch.equal(sa[key], sb[key]) for key in ("step", "exp_avg", "exp_avg_sq"))
+
+
+def test_static_buffers_follow_kappa_and_a_second_update():
+    """kappa changes between updates (its schedule): the static step reads the learner's kappa
+    tensor, so a second update with a larger kappa equals the eager one too."""
+    alg, static, indices = _static_pair(np3o_penalty_growth=1.5, np3o_penalty_max=100.0)
+    for it in (0, 4):
+        if it:                                    # the same rollout (actions: global RNG)
+            for x in (alg, static):
+                torch.manual_seed(7)
+                _fill(x)
+        a = alg.update(iteration=it, indices=indices)
+        b = static.update(iteration=it, indices=indices)
+        assert a == b and a["kappa"] == pytest.approx(1.5 ** it)
+    assert all(torch.equal(p, q) for p, q in zip(alg.params, static.params))
+
+
+def test_static_steps_fall_back_to_eager_for_uneven_minibatches():
+    alg, static, indices = _static_pair()
+    uneven = [indices[0], indices[1][:-1]]
+    assert alg.update(iteration=0, indices=uneven) == static.update(iteration=0, indices=uneven)
+    assert static._graph is None                  # nothing captured or allocated
+    assert all(torch.equal(p, q) for p, q in zip(alg.params, static.params))
+
+
+def test_graph_update_is_refused_with_several_ranks():
+    from corridorpush.learn.ppo import PPO
+    base = _ppo(graph_update=True)
+    with pytest.warns(UserWarning, match="graph_update is not supported with several ranks"):
+        alg = PPO(base.policy, base.cost_critic, base.cfg, [0.0, 0.0], "cpu", dist=object())
+    assert not alg.graph_update

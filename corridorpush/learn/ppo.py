@@ -34,7 +34,10 @@ the fused Adam reads, the rule rewrites it with ``torch.where``, and a non-finit
 handed to Adam as ``found_inf``, which leaves parameters, moments and step count as they were
 (the skip of the per-minibatch ``if`` it replaces). So the update reads the device back twice
 (the rollout's finiteness before it, the mean losses after it), not once per minibatch; the
-rollout itself never synchronises.
+rollout itself never synchronises. With ``TrainConfig.graph_update`` each minibatch step reads
+static buffers (the minibatch's indices, kappa as a 0-d tensor) and is replayed as one captured
+CUDA graph (:meth:`PPO._static_steps`): the same device operations without the host issuing
+hundreds of kernels a minibatch.
 
 Several ranks (``dist``, see :mod:`corridorpush.learn.distributed`): after ``backward`` the
 gradients are averaged over the ranks together with the minibatch's loss, KL and statistics (one
@@ -46,6 +49,7 @@ gated by the global mean (:func:`np3o_violation_loss` with ``dist``).
 from __future__ import annotations
 
 import math
+import warnings
 
 import torch
 from torch import nn
@@ -105,8 +109,9 @@ def cost_surrogate(log_prob, old_log_prob, cost_advantages, clip: float) -> torc
 
 
 def np3o_violation_loss(log_prob, old_log_prob, cost_advantages, cost_violation, clip: float,
-                        kappa: float, dist=None) -> tuple[torch.Tensor, torch.Tensor]:
+                        kappa, dist=None) -> tuple[torch.Tensor, torch.Tensor]:
     """L^viol = sum_k kappa max(0, L^{C_k} + mean_i v_ik). Returns (total (), per-k (K,)).
+    ``kappa``: a float or a 0-d tensor (the learner's, so that a CUDA graph reads its value).
 
     With ``dist`` (several ranks, equal minibatch sizes) the argument of the ReLU is the global
     mean ``g_k = (1/W) sum_r g_k,r``; each rank's loss is ``sum_k kappa 1[g_k > 0] g_k,r``, whose
@@ -157,12 +162,27 @@ class PPO:
         self.params = list(policy.parameters()) + list(cost_critic.parameters())
         self.learning_rate = float(cfg.learning_rate)      # host copy, refreshed by update()
         # fused: one kernel for the whole parameter update; it reads the learning rate from
-        # this device tensor and skips a step when ``optimizer.found_inf`` is 1
+        # this device tensor and skips a step when ``optimizer.found_inf`` is 1. Capturable on
+        # CUDA, so that a CUDA graph may hold the step (``graph_update``); the fused kernel is
+        # the same either way
         self._lr = torch.tensor(self.learning_rate, dtype=torch.float32, device=self.device)
+        self._capturable = self.device.type == "cuda"
         self.optimizer = torch.optim.Adam(self.params, lr=self._lr,
-                                          weight_decay=cfg.weight_decay, fused=True)
+                                          weight_decay=cfg.weight_decay, fused=True,
+                                          capturable=self._capturable)
         self.kappa = penalty_weight(0, cfg.np3o_penalty_init, cfg.np3o_penalty_growth,
                                     cfg.np3o_penalty_max)
+        self._kappa = torch.tensor(self.kappa, dtype=torch.float32, device=self.device)
+        self.graph_update = bool(cfg.graph_update)
+        """Run the minibatch steps from static buffers, replayed as one CUDA graph each on a
+        CUDA device (:meth:`_static_steps`); not with several ranks (their all-reduce runs
+        eagerly), where the update stays eager with a warning."""
+        if self.graph_update and dist is not None:
+            warnings.warn("train.graph_update is not supported with several ranks: the update "
+                          "runs eagerly")
+            self.graph_update = False
+        self._graph = None             # captured lazily at the first graphed update
+        self._g: dict[str, torch.Tensor] = {}
         self.storage: RolloutStorage | None = None
         self._t: dict[str, torch.Tensor] = {}
 
@@ -219,7 +239,7 @@ class PPO:
             l_vc = value_loss(self.cost_critic(mb.critic_obs), mb.cost_values, mb.cost_returns,
                               cfg.clip_param)
             l_viol, viol_k = np3o_violation_loss(log_prob, mb.old_log_prob, mb.cost_advantages,
-                                                 mb.cost_violation, cfg.clip_param, self.kappa,
+                                                 mb.cost_violation, cfg.clip_param, self._kappa,
                                                  self.dist)
             loss = loss + cfg.cost_violation_loss_coef * l_viol + cfg.cost_value_loss_coef * l_vc
         stats = torch.cat([torch.stack([l_r, l_v, entropy, kl, clip_frac, l_vc]).detach(),
@@ -245,25 +265,15 @@ class PPO:
         if self.dist is not None:                   # skip on every rank if one is not finite
             self.dist.all_reduce_min(finite)
         rollout_finite = bool(finite.item() > 0.5)
+        self._kappa.fill_(self.kappa)
         if rollout_finite:
-            for mb in self.storage.mini_batches(cfg.num_mini_batches, cfg.num_learning_epochs,
-                                                indices):
-                loss, kl, stats = self._losses(mb)
-                self.optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                if self.dist is not None:
-                    # g <- (1/W) sum_r g_r, with [loss, KL, stats] averaged in the same buffer
-                    avg = self.dist.all_reduce_gradients(
-                        self.params, torch.cat([torch.stack([loss.detach(), kl]), stats]))
-                    loss, kl, stats = avg[0], avg[1], avg[2:]
-                grad_norm = nn.utils.clip_grad_norm_(self.params, cfg.max_grad_norm)
-                ok = torch.isfinite(loss.detach()) & torch.isfinite(grad_norm)
-                self.optimizer.found_inf = (~ok).to(torch.float32)    # 1: Adam skips the step
-                if cfg.schedule == "adaptive":
-                    self._adapt_learning_rate(kl, ok)
-                self.optimizer.step()
-                sums += torch.where(ok, stats, 0.0)
-                done += ok
+            if indices is None:
+                indices = self.storage.batch_indices(cfg.num_mini_batches,
+                                                     cfg.num_learning_epochs)
+            if not (self.graph_update and self._static_steps(indices, sums, done)):
+                for idx in indices:
+                    self.optimizer.zero_grad(set_to_none=True)
+                    self._step(self.storage.gather(idx), sums, done)
             self.optimizer.found_inf = None
         self.storage.clear()
         host = torch.cat([sums / done.clamp(min=1.0), done.reshape(1),
@@ -278,6 +288,89 @@ class PPO:
         out.update(learning_rate=self.learning_rate, kappa=self.kappa, skipped_updates=skipped,
                    rollout_finite=rollout_finite)
         return out
+
+    def _step(self, mb: MiniBatch, sums: torch.Tensor, done: torch.Tensor,
+              enable: torch.Tensor | None = None) -> None:
+        """One gradient step on ``mb`` (gradients zeroed or None before): losses, backward,
+        clip, the adaptive learning rate and Adam, skipped on the device where the loss or the
+        gradient norm is not finite or ``enable`` (0-d bool) is False; the minibatch's
+        statistics added to ``sums`` (6 + K,) and 1 to ``done`` () where it is taken. Device
+        operations only, the same ones every call: a CUDA graph can hold it."""
+        cfg = self.cfg
+        loss, kl, stats = self._losses(mb)
+        loss.backward()
+        if self.dist is not None:
+            # g <- (1/W) sum_r g_r, with [loss, KL, stats] averaged in the same buffer
+            avg = self.dist.all_reduce_gradients(
+                self.params, torch.cat([torch.stack([loss.detach(), kl]), stats]))
+            loss, kl, stats = avg[0], avg[1], avg[2:]
+        grad_norm = nn.utils.clip_grad_norm_(self.params, cfg.max_grad_norm)
+        ok = torch.isfinite(loss.detach()) & torch.isfinite(grad_norm)
+        if enable is not None:
+            ok = ok & enable
+        self.optimizer.found_inf = (~ok).to(torch.float32)    # 1: Adam skips the step
+        if cfg.schedule == "adaptive":
+            self._adapt_learning_rate(kl, ok)
+        self.optimizer.step()
+        sums += torch.where(ok, stats, 0.0)
+        done += ok
+
+    def _static_steps(self, indices, sums: torch.Tensor, done: torch.Tensor) -> bool:
+        """The minibatch steps of ``indices`` through static buffers (``graph_update``): each
+        index tensor is copied into one buffer and the step that reads it (:meth:`_step` on
+        ``storage.gather`` of the buffer) is replayed as a CUDA graph, captured at the first
+        call (after three warm-up runs that take no step). On a CPU the same static step runs
+        eagerly. Returns False, having done nothing, where the index tensors are not all of one
+        size (the caller then steps eagerly)."""
+        size = int(indices[0].numel()) if len(indices) else 0
+        if size == 0 or any(int(i.numel()) != size for i in indices):
+            return False
+        if self._graph is None or self._g["idx"].numel() != size:
+            self._capture(size)
+        g = self._g
+        g["sums"].zero_()
+        g["done"].zero_()
+        g["enable"].fill_(True)
+        for idx in indices:
+            g["idx"].copy_(idx)
+            if isinstance(self._graph, torch.cuda.CUDAGraph):
+                self._graph.replay()
+            else:
+                self.optimizer.zero_grad(set_to_none=True)
+                self._static_body()
+        sums += g["sums"]
+        done += g["done"]
+        return True
+
+    def _static_body(self) -> None:
+        g = self._g
+        self._step(self.storage.gather(g["idx"]), g["sums"], g["done"], g["enable"])
+
+    def _capture(self, size: int) -> None:
+        """Allocate the static buffers for minibatches of ``size`` samples and, on CUDA, capture
+        :meth:`_static_body` in a CUDA graph (torch's whole-network capture: warm-up on a side
+        stream, gradients set to None before the capture so that the graph owns them)."""
+        dev, k = self.device, self.cost_critic.num_costs
+        self._g = g = dict(idx=torch.zeros(size, dtype=torch.long, device=dev),
+                           sums=torch.zeros(6 + k, device=dev),
+                           done=torch.zeros((), device=dev),
+                           enable=torch.zeros((), dtype=torch.bool, device=dev))
+        self._graph = "eager"
+        if dev.type != "cuda":
+            return
+        g["enable"].fill_(False)           # warm-up and capture take no step
+        side = torch.cuda.Stream(dev)
+        side.wait_stream(torch.cuda.current_stream(dev))
+        with torch.cuda.stream(side):
+            for _ in range(3):
+                self.optimizer.zero_grad(set_to_none=True)
+                self._static_body()
+        torch.cuda.current_stream(dev).wait_stream(side)
+        self.optimizer.zero_grad(set_to_none=True)
+        graph = torch.cuda.CUDAGraph()
+        with torch.cuda.graph(graph):
+            self._static_body()
+        self._graph = graph
 
     def _adapt_learning_rate(self, kl: torch.Tensor, ok: torch.Tensor) -> None:
         """The adaptive-KL rule on the device tensor ``self._lr`` (unchanged where not ``ok``)."""
@@ -299,6 +392,8 @@ class PPO:
             self._lr.fill_(self.learning_rate)
             for group in self.optimizer.param_groups:   # the live tensor, not the saved copy
                 group["lr"] = self._lr
+                group["capturable"] = self._capturable  # of this device, not the saving one
+            self._graph = None          # the captured step held the replaced moment tensors
         self.kappa = float(state["kappa"])
         if self.cat is not None and state.get("cat") is not None:
             self.cat.load_state_dict(state["cat"])

@@ -222,12 +222,17 @@ class RolloutStorage:
         or one per tensor of ``indices`` (flat sample indices in [0, T*N)) when given."""
         if indices is None:
             indices = self.batch_indices(num_mini_batches, num_epochs)
-        f = lambda x: x.flatten(0, 1)
-        flat = dict(actor_obs=f(self.actor_obs), critic_obs=f(self.critic_obs),
-                    actions=f(self.actions), old_log_prob=f(self.log_probs), old_mu=f(self.mu),
-                    old_sigma=f(self.sigma), values=f(self.values), returns=f(self.returns),
-                    advantages=f(self.advantages), cost_values=f(self.cost_values),
-                    cost_returns=f(self.cost_returns), cost_advantages=f(self.cost_advantages),
-                    cost_violation=f(self.cost_violation))
         for idx in indices:
-            yield MiniBatch(**{k: v[idx] for k, v in flat.items()})
+            yield self.gather(idx)
+
+    def gather(self, idx: torch.Tensor) -> MiniBatch:
+        """The :class:`MiniBatch` of the flat sample indices ``idx`` (M,) in [0, T*N): one
+        gather a buffer, no host read (a CUDA graph can hold it)."""
+        f = lambda x: x.flatten(0, 1)[idx]
+        return MiniBatch(actor_obs=f(self.actor_obs), critic_obs=f(self.critic_obs),
+                         actions=f(self.actions), old_log_prob=f(self.log_probs),
+                         old_mu=f(self.mu), old_sigma=f(self.sigma), values=f(self.values),
+                         returns=f(self.returns), advantages=f(self.advantages),
+                         cost_values=f(self.cost_values), cost_returns=f(self.cost_returns),
+                         cost_advantages=f(self.cost_advantages),
+                         cost_violation=f(self.cost_violation))
