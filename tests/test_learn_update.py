@@ -140,6 +140,8 @@ def test_static_buffer_steps_equal_the_eager_update(nan_calls, desired_kl):
     a = alg.update(iteration=0, indices=indices)
     b = static.update(iteration=0, indices=indices)
     assert static._graph == "eager" and static._g["idx"].numel() == indices[0].numel()
+    static.init_storage(8, 4, 5, 2)               # new buffers: the static step is made anew
+    assert static._graph is None
     assert a == b                                 # losses, lr, skips: the same floats
     for p, q in zip(alg.params, static.params):
         assert torch.equal(p, q)

@@ -191,6 +191,7 @@ class PPO:
         self.storage = RolloutStorage(num_envs, self.cfg.num_steps_per_env, num_actor_obs,
                                       num_critic_obs, num_actions, self.cost_critic.num_costs,
                                       self.device)
+        self._graph = None              # a captured step would read the old buffers
 
     # ------------------------------------------------------------------ rollout
     def act(self, actor_obs: torch.Tensor, critic_obs: torch.Tensor) -> torch.Tensor:
