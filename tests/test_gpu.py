@@ -1,5 +1,7 @@
 """CUDA checks: run where a CUDA device exists (the GPU machine), skipped elsewhere."""
 
+import copy
+
 import pytest
 import torch
 import warp as wp
@@ -122,7 +124,7 @@ def test_graph_update_replays_the_eager_update():
             assert a[key] == pytest.approx(b[key], rel=1e-4, abs=1e-6), key
     for p, q in zip(eager.params, graph.params):
         torch.testing.assert_close(p, q, rtol=1e-4, atol=1e-6)
-    graph.load_state_dict(eager.state_dict())
+    graph.load_state_dict(copy.deepcopy(eager.state_dict()))   # own tensors, as from a file
     assert graph._graph is None
     for alg in (eager, graph):
         _cuda_fill(alg, 3)
