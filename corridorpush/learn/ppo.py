@@ -352,14 +352,12 @@ class PPO:
         :meth:`_static_body` in a CUDA graph (torch's whole-network capture: warm-up on a side
         stream, gradients set to None before the capture so that the graph owns them)."""
         dev, k = self.device, self.cost_critic.num_costs
-        self._g = g = dict(idx=torch.zeros(size, dtype=torch.long, device=dev),
-                           sums=torch.zeros(6 + k, device=dev),
-                           done=torch.zeros((), device=dev),
-                           enable=torch.zeros((), dtype=torch.bool, device=dev))
-        self._graph = "eager"
+        self._g = dict(idx=torch.zeros(size, dtype=torch.long, device=dev),
+                       sums=torch.zeros(6 + k, device=dev), done=torch.zeros((), device=dev),
+                       enable=torch.zeros((), dtype=torch.bool, device=dev))
+        self._graph = "eager"   # enable is False: the warm-up and the capture take no step
         if dev.type != "cuda":
             return
-        g["enable"].fill_(False)           # warm-up and capture take no step
         side = torch.cuda.Stream(dev)
         side.wait_stream(torch.cuda.current_stream(dev))
         with torch.cuda.stream(side):
