@@ -34,6 +34,9 @@
 #   PROFILE_TRAIN=1   bench/profile_train.py at $ENVS envs: env steps alone against the training's
 #                     collection and update (the run's SETS, picked variant and RESUME_FROM), the
 #                     lines that synchronise; PROFILE_TRAIN=graph also times train.graph_update
+#   GRAPH_GATE=1      after PROFILE_TRAIN=graph: new runs get train.graph_update=true where the
+#                     CUDA test of it passes here and the graphed update took under 0.8 (or
+#                     GRAPH_GATE=0.7 ...) of the eager one's time
 #   EVAL="full noc"   Table XI for these runs (216 trials per cell), PLAY=1 the missions (Full)
 #   PACK_CACHE=1      bring Warp's kernel cache back in parts (carry them as .warpcache_a, ... next time,
 #                     in staging calls that run bench/stage_carry.sh)
@@ -108,6 +111,31 @@ if [ -n "${PROFILE_TRAIN:-}" ]; then
       --iterations 3 --out /tmp/bench/profile_train "${pt[@]}" > /tmp/logs/profile_train.log 2>&1
   echo "profile_train exit $? ($(elapsed) s)" | tee -a "$SUM"
   grep -a "^|\|share\|^\* \|sanity" /tmp/logs/profile_train.log | head -n 40 | tee -a "$SUM"
+fi
+if [ -n "${GRAPH_GATE:-}" ]; then
+  # train.graph_update for the new runs of this command only where its CUDA test passes here and
+  # the profile above (PROFILE_TRAIN=graph) timed the graphed update under GRAPH_GATE x the eager one
+  timeout 180 python3 -m pytest -q -p no:cacheprovider tests/test_gpu.py -k graph_update \
+      > /tmp/logs/graph_gate_test.log 2>&1
+  python3 - "$GRAPH_GATE" /tmp/logs/graph_gate_test.log /tmp/bench/profile_train/profile_train.json \
+      >> /tmp/train_sets 2>> "$SUM" <<'PY'
+import json, re, sys
+ratio = 0.8 if sys.argv[1] == "1" else float(sys.argv[1])
+log = open(sys.argv[2]).read()
+passed = re.search(r"\b1 passed\b", log) is not None and " failed" not in log
+try:
+    res = json.load(open(sys.argv[3]))
+    g = res.get("graph_update") or {"error": "not timed (PROFILE_TRAIN=graph missing)"}
+except (OSError, ValueError) as e:
+    res, g = {}, {"error": f"no profile: {e}"}
+fast = "error" not in g and g["skipped_updates"] == 0 and g["learn_s"] < ratio * res["learn_s"]
+timing = g.get("error") or f"update {g['learn_s']:.3f} s graphed, {res['learn_s']:.3f} s eager"
+print(f"graph gate: test {'passed' if passed else 'NOT passed'}; {timing}; "
+      f"train.graph_update={'true' if passed and fast else 'off'}", file=sys.stderr)
+if passed and fast:
+    print("train.graph_update=true")
+PY
+  tail -n 3 /tmp/logs/graph_gate_test.log | tee -a "$SUM"
 fi
 if [ -n "${BENCH:-}${VARIANTS:-}${PROFILE:-}${PROFILE_TRAIN:-}" ]; then
   echo "warp kernel cache: $n_cached modules before the benchmarks, $(find "$WARP_CACHE_PATH" -name "*.cubin" 2>/dev/null | wc -l)" \
