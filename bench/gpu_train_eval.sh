@@ -107,7 +107,8 @@ if [ -n "${PROFILE_TRAIN:-}" ]; then
   pt=(); for kv in ${SETS:-} $(cat /tmp/train_sets 2>/dev/null); do pt+=(--set "$kv"); done
   [ -n "${RESUME_FROM:-}" ] && pt+=(--checkpoint "$RESUME_FROM")
   [ "$PROFILE_TRAIN" = graph ] && pt+=(--graph-update)
-  timeout $(( $(left) < 240 ? $(left) : 240 )) python3 bench/profile_train.py --device $DEV --envs $ENVS --preset "${PRESET:-full}" \
+  pp=(${PRESET:-full})   # the first run's preset where several train (session 41: "full full" failed)
+  timeout $(( $(left) < 240 ? $(left) : 240 )) python3 bench/profile_train.py --device $DEV --envs $ENVS --preset "${pp[0]}" \
       --iterations 3 --out /tmp/bench/profile_train "${pt[@]}" > /tmp/logs/profile_train.log 2>&1
   echo "profile_train exit $? ($(elapsed) s)" | tee -a "$SUM"
   grep -a "^|\|share\|^\* \|sanity" /tmp/logs/profile_train.log | head -n 40 | tee -a "$SUM"

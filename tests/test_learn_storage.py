@@ -219,3 +219,37 @@ def test_storage_cost_gae_ignores_cat_survival():
         st.compute_returns(torch.ones(3), torch.ones(3, 2), 0.9, 0.9, torch.zeros(2))
     assert torch.equal(a.cost_returns, b.cost_returns)
     assert not torch.allclose(a.returns, b.returns)
+
+
+def test_storage_buffers_stay_put_across_rollouts():
+    """A captured CUDA graph of the update (train.graph_update) reads the tensors that were in the
+    storage at its capture: compute_returns and a second rollout must write into the same
+    buffers (session 41's first GPU run of the graph failed when compute_returns rebound five
+    of them), and what they hold must be the second rollout's GAE."""
+    st = _filled_storage()
+    st.compute_returns(torch.zeros(3), torch.zeros(3, 2), 0.99, 0.95, torch.zeros(2))
+    bufs = {k: v for k, v in vars(st).items() if isinstance(v, torch.Tensor)}
+    ptrs = {k: v.data_ptr() for k, v in bufs.items()}
+    assert {"returns", "advantages", "cost_returns", "cost_advantages",
+            "cost_violation"} <= set(bufs)
+    first = st.returns.clone()
+    st.clear()
+    g = torch.Generator().manual_seed(4)
+    for _ in range(st.num_steps):
+        r = lambda *s: torch.randn(3, *s, generator=g)   # noqa: E731
+        st.add(r(5), r(6), r(2), r(), r(2), r(2).abs(), r(), r(2).abs(), r(), r(2).abs(),
+               torch.zeros(3, dtype=torch.bool), torch.zeros(3, dtype=torch.bool),
+               torch.ones(3))
+    last, last_c = torch.randn(3, generator=g), torch.randn(3, 2, generator=g)
+    st.compute_returns(last, last_c, 0.99, 0.95, torch.zeros(2))
+    for k, v in vars(st).items():
+        if isinstance(v, torch.Tensor):
+            assert v is bufs[k] and v.data_ptr() == ptrs[k], k
+    ret, _ = compute_gae(st.rewards, st.values, last, st.dones, st.time_outs, 0.99, 0.95,
+                         st.survive)
+    cret, _ = compute_gae(st.costs, st.cost_values, last_c, st.dones, st.time_outs, 0.99, 0.95)
+    torch.testing.assert_close(st.returns, ret)
+    torch.testing.assert_close(st.cost_returns, cret)
+    assert not torch.allclose(st.returns, first)
+    mb = st.gather(torch.arange(12))
+    torch.testing.assert_close(mb.advantages, st.advantages.flatten())

@@ -188,13 +188,18 @@ class RolloutStorage:
         if self.step != self.num_steps:
             raise RuntimeError(f"compute_returns on a partial rollout ({self.step} of "
                                f"{self.num_steps} steps)")
-        self.returns, adv = compute_gae(self.rewards, self.values, last_values, self.dones,
-                                        self.time_outs, gamma, lam, self.survive)
-        self.advantages = normalize_advantages(adv, dist)
-        self.cost_returns, cadv = compute_gae(self.costs, self.cost_values, last_cost_values,
-                                              self.dones, self.time_outs, gamma, lam)
-        self.cost_advantages, self.cost_violation = normalize_cost_advantages(
-            cadv, self.cost_returns, gamma, thresholds, dist)
+        # written into the buffers of __init__, never rebound: a captured CUDA graph of the
+        # update (train.graph_update) reads the tensors that were there at its capture
+        ret, adv = compute_gae(self.rewards, self.values, last_values, self.dones,
+                               self.time_outs, gamma, lam, self.survive)
+        self.returns.copy_(ret)
+        self.advantages.copy_(normalize_advantages(adv, dist))
+        cret, cadv = compute_gae(self.costs, self.cost_values, last_cost_values,
+                                 self.dones, self.time_outs, gamma, lam)
+        self.cost_returns.copy_(cret)
+        cadv_hat, violation = normalize_cost_advantages(cadv, cret, gamma, thresholds, dist)
+        self.cost_advantages.copy_(cadv_hat)
+        self.cost_violation.copy_(violation)
 
     def all_finite(self) -> torch.Tensor:
         """() bool on the device: every buffer the update reads is finite."""
