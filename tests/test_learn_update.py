@@ -9,6 +9,8 @@ import math
 import pytest
 import torch
 from torch import nn
+from torch.utils._python_dispatch import TorchDispatchMode
+from torch.utils._pytree import tree_leaves
 
 from corridorpush.learn.ppo import LR_MAX, LR_MIN
 from test_learn_losses import _fill, _ppo
@@ -179,3 +181,66 @@ def test_graph_update_is_refused_with_several_ranks():
     with pytest.warns(UserWarning, match="graph_update is not supported with several ranks"):
         alg = PPO(base.policy, base.cost_critic, base.cfg, [0.0, 0.0], "cpu", dist=object())
     assert not alg.graph_update
+
+
+class _StepInputs(TorchDispatchMode):
+    """The tensors a block of torch code reads that it did not make itself (by storage; each
+    kept alive so that no later tensor can take its address)."""
+
+    def __init__(self):
+        super().__init__()
+        self.made, self.inputs = set(), {}
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        kwargs = kwargs or {}
+        for a in tree_leaves((args, kwargs)):
+            if isinstance(a, torch.Tensor) and a.numel():
+                ptr = a.untyped_storage().data_ptr()
+                if ptr not in self.made:
+                    self.inputs.setdefault(ptr, a)
+        out = func(*args, **kwargs)
+        for o in tree_leaves(out):
+            if isinstance(o, torch.Tensor):
+                self.made.add(o.untyped_storage().data_ptr())
+        return out
+
+
+def _rollout(alg, seed):
+    """A new rollout into the learner's storage as the runner makes one (no init_storage)."""
+    g = torch.Generator().manual_seed(seed)
+    n = alg.storage.num_envs
+    with torch.inference_mode():
+        for _ in range(alg.cfg.num_steps_per_env):
+            alg.act(torch.randn(n, 4, generator=g), torch.randn(n, 5, generator=g))
+            alg.process_env_step(torch.rand(n, generator=g), torch.rand(n, 2, generator=g),
+                                 torch.zeros(n, dtype=torch.bool),
+                                 torch.zeros(n, dtype=torch.bool))
+        alg.compute_returns(torch.randn(n, 5, generator=g))
+
+
+def test_static_step_reads_the_same_memory_at_every_update():
+    """What a CUDA graph of the step replays reads the memory of its capture: every tensor the
+    static step reads (parameters, Adam's moments and step, learning rate, kappa, the storage's
+    buffers, the static index and sums) must be the same storage at each minibatch of each
+    update, new rollouts in between. Session 41's first GPU run found compute_returns binding
+    new tensors each rollout, which the eager CPU path could not show."""
+    alg = _ppo(num_steps_per_env=6, num_mini_batches=2, num_learning_epochs=2,
+               graph_update=True)
+    _fill(alg)
+    body, seen = alg._static_body, []
+
+    def recorded():
+        with _StepInputs() as mode:
+            body()
+        seen.append(mode.inputs)
+    alg._static_body = recorded
+    alg.update(iteration=0)
+    for it, seed in ((1, 11), (2, 12)):
+        _rollout(alg, seed)
+        alg.update(iteration=it)
+    assert alg._graph == "eager" and len(seen) == 12
+    # the first step makes Adam's moments; from the second on the inputs are fixed
+    ref = set(seen[1])
+    assert len(ref) > len(list(alg.params)) + 10
+    for i, inputs in enumerate(seen[2:], 2):
+        assert set(inputs) == ref, (i, len(set(inputs) ^ ref))
