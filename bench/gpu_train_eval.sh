@@ -108,6 +108,7 @@ if [ -n "${PROFILE_TRAIN:-}" ]; then
   [ -n "${RESUME_FROM:-}" ] && pt+=(--checkpoint "$RESUME_FROM")
   [ "$PROFILE_TRAIN" = graph ] && pt+=(--graph-update)
   pp=(${PRESET:-full})   # the first run's preset where several train (session 41: "full full" failed)
+  rm -f /tmp/bench/profile_train/profile_train.json   # GRAPH_GATE must not read an earlier command's
   timeout $(( $(left) < 240 ? $(left) : 240 )) python3 bench/profile_train.py --device $DEV --envs $ENVS --preset "${pp[0]}" \
       --iterations 3 --out /tmp/bench/profile_train "${pt[@]}" > /tmp/logs/profile_train.log 2>&1
   echo "profile_train exit $? ($(elapsed) s)" | tee -a "$SUM"
