@@ -191,7 +191,13 @@ def test_ppo_total_loss_composition():
 
 def _fill(alg, n=8):
     alg.init_storage(n, 4, 5, 2)
-    g = torch.Generator().manual_seed(6)
+    _rollout(alg, 6)
+
+
+def _rollout(alg, seed: int):
+    """A rollout into the learner's storage as the runner makes one (no init_storage)."""
+    g = torch.Generator().manual_seed(seed)
+    n = alg.storage.num_envs
     with torch.inference_mode():
         for _ in range(alg.cfg.num_steps_per_env):
             obs, cobs = torch.randn(n, 4, generator=g), torch.randn(n, 5, generator=g)

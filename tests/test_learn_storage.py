@@ -186,13 +186,18 @@ def test_normalizer_update_is_a_few_ops_per_step():
 
 def _filled_storage(T=4, N=3):
     st = RolloutStorage(N, T, 5, 6, 2, 2, "cpu")
-    g = torch.Generator().manual_seed(3)
-    for i in range(T):
+    _add_rollout(st, torch.Generator().manual_seed(3))
+    return st
+
+
+def _add_rollout(st, g):
+    """``st.num_steps`` random transitions drawn from ``g`` into ``st``."""
+    N = st.num_envs
+    for _ in range(st.num_steps):
         r = lambda *s: torch.randn(N, *s, generator=g)
         st.add(r(5), r(6), r(2), r(), r(2), r(2).abs(), r(), r(2).abs(), r(), r(2).abs(),
                torch.zeros(N, dtype=torch.bool), torch.zeros(N, dtype=torch.bool),
                torch.ones(N))
-    return st
 
 
 def test_storage_copies_minibatches_and_overflow():
@@ -235,11 +240,7 @@ def test_storage_buffers_stay_put_across_rollouts():
     first = st.returns.clone()
     st.clear()
     g = torch.Generator().manual_seed(4)
-    for _ in range(st.num_steps):
-        r = lambda *s: torch.randn(3, *s, generator=g)   # noqa: E731
-        st.add(r(5), r(6), r(2), r(), r(2), r(2).abs(), r(), r(2).abs(), r(), r(2).abs(),
-               torch.zeros(3, dtype=torch.bool), torch.zeros(3, dtype=torch.bool),
-               torch.ones(3))
+    _add_rollout(st, g)
     last, last_c = torch.randn(3, generator=g), torch.randn(3, 2, generator=g)
     st.compute_returns(last, last_c, 0.99, 0.95, torch.zeros(2))
     for k, v in vars(st).items():

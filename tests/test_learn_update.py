@@ -13,7 +13,7 @@ from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils._pytree import tree_leaves
 
 from corridorpush.learn.ppo import LR_MAX, LR_MIN
-from test_learn_losses import _fill, _ppo
+from test_learn_losses import _fill, _ppo, _rollout
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -203,19 +203,6 @@ class _StepInputs(TorchDispatchMode):
             if isinstance(o, torch.Tensor):
                 self.made.add(o.untyped_storage().data_ptr())
         return out
-
-
-def _rollout(alg, seed):
-    """A new rollout into the learner's storage as the runner makes one (no init_storage)."""
-    g = torch.Generator().manual_seed(seed)
-    n = alg.storage.num_envs
-    with torch.inference_mode():
-        for _ in range(alg.cfg.num_steps_per_env):
-            alg.act(torch.randn(n, 4, generator=g), torch.randn(n, 5, generator=g))
-            alg.process_env_step(torch.rand(n, generator=g), torch.rand(n, 2, generator=g),
-                                 torch.zeros(n, dtype=torch.bool),
-                                 torch.zeros(n, dtype=torch.bool))
-        alg.compute_returns(torch.randn(n, 5, generator=g))
 
 
 def test_static_step_reads_the_same_memory_at_every_update():
