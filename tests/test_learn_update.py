@@ -231,3 +231,49 @@ def test_static_step_reads_the_same_memory_at_every_update():
     assert len(ref) > len(list(alg.params)) + 10
     for i, inputs in enumerate(seen[2:], 2):
         assert set(inputs) == ref, (i, len(set(inputs) ^ ref))
+
+
+class _StepOps(TorchDispatchMode):
+    """Every torch operator a block of code runs, in order, with its arguments that are not
+    tensors (Python numbers, shapes, dtypes): what a CUDA graph of the block freezes."""
+
+    def __init__(self):
+        super().__init__()
+        self.ops = []
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        kwargs = kwargs or {}
+        consts = tuple(type(a).__name__ if isinstance(a, torch.ScriptObject) else repr(a)
+                       for a in tree_leaves((args, kwargs))    # (the profiler's records: a
+                       if not isinstance(a, torch.Tensor))     # new object at every call)
+        self.ops.append((str(func), consts))
+        return func(*args, **kwargs)
+
+
+def test_static_step_runs_the_same_ops_and_constants_each_update():
+    """A captured graph replays the operators of its capture with the Python numbers of its
+    capture: a value that changes between updates (kappa grows every iteration) must reach the
+    step as a tensor it reads, and no branch may depend on the data. So the operator sequence
+    and its non-tensor arguments are the same at each minibatch of three updates at different
+    iterations (different kappa), with new rollouts between; the eager CPU path cannot show a
+    frozen number otherwise."""
+    alg = _ppo(num_steps_per_env=6, num_mini_batches=2, num_learning_epochs=2,
+               graph_update=True)
+    _fill(alg)
+    body, seen, kappas = alg._static_body, [], []
+
+    def recorded():
+        with _StepOps() as mode:
+            body()
+        seen.append(mode.ops)
+    alg._static_body = recorded
+    kappas.append(alg.update(iteration=0)["kappa"])
+    for it, seed in ((1, 11), (2, 12)):
+        _rollout(alg, seed)
+        kappas.append(alg.update(iteration=it)["kappa"])
+    assert len(set(kappas)) == 3, kappas                 # the test moves kappa
+    assert alg._graph == "eager" and len(seen) == 12
+    assert len(seen[1]) > 100
+    for i, ops in enumerate(seen[2:], 2):                # the first step makes Adam's state
+        diff = [(a, b) for a, b in zip(ops, seen[1]) if a != b]
+        assert len(ops) == len(seen[1]) and not diff, (i, diff[:3])
