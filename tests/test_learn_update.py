@@ -205,27 +205,36 @@ class _StepInputs(TorchDispatchMode):
         return out
 
 
+def _record_three_updates(mode_cls):
+    """Three graph_update updates (iterations 0, 1, 2: three values of kappa; 2 epochs x 2
+    minibatches each, a new rollout before the second and third) with every static step run
+    under a fresh ``mode_cls()`` dispatch mode. Returns (alg, the 12 modes, the kappas)."""
+    alg = _ppo(num_steps_per_env=6, num_mini_batches=2, num_learning_epochs=2,
+               graph_update=True)
+    _fill(alg)
+    body, modes, kappas = alg._static_body, [], []
+
+    def recorded():
+        with mode_cls() as mode:
+            body()
+        modes.append(mode)
+    alg._static_body = recorded
+    kappas.append(alg.update(iteration=0)["kappa"])
+    for it, seed in ((1, 11), (2, 12)):
+        _rollout(alg, seed)
+        kappas.append(alg.update(iteration=it)["kappa"])
+    assert alg._graph == "eager" and len(modes) == 12     # the CPU runs the static step eagerly
+    return alg, modes, kappas
+
+
 def test_static_step_reads_the_same_memory_at_every_update():
     """What a CUDA graph of the step replays reads the memory of its capture: every tensor the
     static step reads (parameters, Adam's moments and step, learning rate, kappa, the storage's
     buffers, the static index and sums) must be the same storage at each minibatch of each
     update, new rollouts in between. Session 41's first GPU run found compute_returns binding
     new tensors each rollout, which the eager CPU path could not show."""
-    alg = _ppo(num_steps_per_env=6, num_mini_batches=2, num_learning_epochs=2,
-               graph_update=True)
-    _fill(alg)
-    body, seen = alg._static_body, []
-
-    def recorded():
-        with _StepInputs() as mode:
-            body()
-        seen.append(mode.inputs)
-    alg._static_body = recorded
-    alg.update(iteration=0)
-    for it, seed in ((1, 11), (2, 12)):
-        _rollout(alg, seed)
-        alg.update(iteration=it)
-    assert alg._graph == "eager" and len(seen) == 12
+    alg, modes, _ = _record_three_updates(_StepInputs)
+    seen = [m.inputs for m in modes]
     # the first step makes Adam's moments; from the second on the inputs are fixed
     ref = set(seen[1])
     assert len(ref) > len(list(alg.params)) + 10
@@ -243,9 +252,9 @@ class _StepOps(TorchDispatchMode):
 
     def __torch_dispatch__(self, func, types, args=(), kwargs=None):
         kwargs = kwargs or {}
+        # the profiler's records (torch.ScriptObject) are new objects at every call: by type
         consts = tuple(type(a).__name__ if isinstance(a, torch.ScriptObject) else repr(a)
-                       for a in tree_leaves((args, kwargs))    # (the profiler's records: a
-                       if not isinstance(a, torch.Tensor))     # new object at every call)
+                       for a in tree_leaves((args, kwargs)) if not isinstance(a, torch.Tensor))
         self.ops.append((str(func), consts))
         return func(*args, **kwargs)
 
@@ -257,22 +266,9 @@ def test_static_step_runs_the_same_ops_and_constants_each_update():
     and its non-tensor arguments are the same at each minibatch of three updates at different
     iterations (different kappa), with new rollouts between; the eager CPU path cannot show a
     frozen number otherwise."""
-    alg = _ppo(num_steps_per_env=6, num_mini_batches=2, num_learning_epochs=2,
-               graph_update=True)
-    _fill(alg)
-    body, seen, kappas = alg._static_body, [], []
-
-    def recorded():
-        with _StepOps() as mode:
-            body()
-        seen.append(mode.ops)
-    alg._static_body = recorded
-    kappas.append(alg.update(iteration=0)["kappa"])
-    for it, seed in ((1, 11), (2, 12)):
-        _rollout(alg, seed)
-        kappas.append(alg.update(iteration=it)["kappa"])
+    _, modes, kappas = _record_three_updates(_StepOps)
+    seen = [m.ops for m in modes]
     assert len(set(kappas)) == 3, kappas                 # the test moves kappa
-    assert alg._graph == "eager" and len(seen) == 12
     assert len(seen[1]) > 100
     for i, ops in enumerate(seen[2:], 2):                # the first step makes Adam's state
         diff = [(a, b) for a, b in zip(ops, seen[1]) if a != b]
