@@ -183,21 +183,26 @@ def test_graph_update_is_refused_with_several_ranks():
     assert not alg.graph_update
 
 
-class _StepInputs(TorchDispatchMode):
-    """The tensors a block of torch code reads that it did not make itself (by storage; each
-    kept alive so that no later tensor can take its address)."""
+class _StepRecord(TorchDispatchMode):
+    """What a block of torch code hands a CUDA graph of it: ``inputs``, the tensors it reads
+    that it did not make itself (by storage; each kept alive so that no later tensor can take
+    its address), and ``ops``, every operator it runs, in order, with its arguments that are
+    not tensors (Python numbers, shapes, dtypes), which a graph freezes."""
 
     def __init__(self):
         super().__init__()
-        self.made, self.inputs = set(), {}
+        self.made, self.inputs, self.ops = set(), {}, []
 
     def __torch_dispatch__(self, func, types, args=(), kwargs=None):
         kwargs = kwargs or {}
+        consts = []
         for a in tree_leaves((args, kwargs)):
-            if isinstance(a, torch.Tensor) and a.numel():
-                ptr = a.untyped_storage().data_ptr()
-                if ptr not in self.made:
-                    self.inputs.setdefault(ptr, a)
+            if not isinstance(a, torch.Tensor):
+                # the profiler's records (torch.ScriptObject) are new objects at every call
+                consts.append(type(a).__name__ if isinstance(a, torch.ScriptObject) else repr(a))
+            elif a.numel() and a.untyped_storage().data_ptr() not in self.made:
+                self.inputs.setdefault(a.untyped_storage().data_ptr(), a)
+        self.ops.append((str(func), tuple(consts)))
         out = func(*args, **kwargs)
         for o in tree_leaves(out):
             if isinstance(o, torch.Tensor):
@@ -205,17 +210,17 @@ class _StepInputs(TorchDispatchMode):
         return out
 
 
-def _record_three_updates(mode_cls):
+def _record_three_updates():
     """Three graph_update updates (iterations 0, 1, 2: three values of kappa; 2 epochs x 2
     minibatches each, a new rollout before the second and third) with every static step run
-    under a fresh ``mode_cls()`` dispatch mode. Returns (alg, the 12 modes, the kappas)."""
+    under a fresh ``_StepRecord``. Returns (alg, the 12 records, the kappas)."""
     alg = _ppo(num_steps_per_env=6, num_mini_batches=2, num_learning_epochs=2,
                graph_update=True)
     _fill(alg)
     body, modes, kappas = alg._static_body, [], []
 
     def recorded():
-        with mode_cls() as mode:
+        with _StepRecord() as mode:
             body()
         modes.append(mode)
     alg._static_body = recorded
@@ -233,30 +238,13 @@ def test_static_step_reads_the_same_memory_at_every_update():
     buffers, the static index and sums) must be the same storage at each minibatch of each
     update, new rollouts in between. Session 41's first GPU run found compute_returns binding
     new tensors each rollout, which the eager CPU path could not show."""
-    alg, modes, _ = _record_three_updates(_StepInputs)
+    alg, modes, _ = _record_three_updates()
     seen = [m.inputs for m in modes]
     # the first step makes Adam's moments; from the second on the inputs are fixed
     ref = set(seen[1])
     assert len(ref) > len(list(alg.params)) + 10
     for i, inputs in enumerate(seen[2:], 2):
         assert set(inputs) == ref, (i, len(set(inputs) ^ ref))
-
-
-class _StepOps(TorchDispatchMode):
-    """Every torch operator a block of code runs, in order, with its arguments that are not
-    tensors (Python numbers, shapes, dtypes): what a CUDA graph of the block freezes."""
-
-    def __init__(self):
-        super().__init__()
-        self.ops = []
-
-    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
-        kwargs = kwargs or {}
-        # the profiler's records (torch.ScriptObject) are new objects at every call: by type
-        consts = tuple(type(a).__name__ if isinstance(a, torch.ScriptObject) else repr(a)
-                       for a in tree_leaves((args, kwargs)) if not isinstance(a, torch.Tensor))
-        self.ops.append((str(func), consts))
-        return func(*args, **kwargs)
 
 
 def test_static_step_runs_the_same_ops_and_constants_each_update():
@@ -266,7 +254,7 @@ def test_static_step_runs_the_same_ops_and_constants_each_update():
     and its non-tensor arguments are the same at each minibatch of three updates at different
     iterations (different kappa), with new rollouts between; the eager CPU path cannot show a
     frozen number otherwise."""
-    _, modes, kappas = _record_three_updates(_StepOps)
+    _, modes, kappas = _record_three_updates()
     seen = [m.ops for m in modes]
     assert len(set(kappas)) == 3, kappas                 # the test moves kappa
     assert len(seen[1]) > 100
