@@ -34,9 +34,11 @@
 #   PROFILE_TRAIN=1   bench/profile_train.py at $ENVS envs: env steps alone against the training's
 #                     collection and update (the run's SETS, picked variant and RESUME_FROM), the
 #                     lines that synchronise; PROFILE_TRAIN=graph also times train.graph_update
-#   GRAPH_GATE=1      after PROFILE_TRAIN=graph: new runs get train.graph_update=true where the
-#                     CUDA test of it passes here and the graphed update took under 0.8 (or
-#                     GRAPH_GATE=0.7 ...) of the eager one's time
+#   GRAPH_GATE=1      new runs get train.graph_update=true where the CUDA test of it passes here
+#                     and the graphed update took under 0.8 (or GRAPH_GATE=0.7 ...) of the eager
+#                     one's time: timed by PROFILE_TRAIN=graph where given, else by
+#                     bench/update_bench.py at $ENVS envs (the update alone, torch only, about
+#                     20 s), whose replay check at the training's size must pass too
 #   EVAL="full noc"   Table XI for these runs (216 trials per cell), PLAY=1 the missions (Full)
 #   PACK_CACHE=1      bring Warp's kernel cache back in parts (carry them as .warpcache_a, ... next time,
 #                     in staging calls that run bench/stage_carry.sh)
@@ -116,22 +118,46 @@ if [ -n "${PROFILE_TRAIN:-}" ]; then
 fi
 if [ -n "${GRAPH_GATE:-}" ]; then
   # train.graph_update for the new runs of this command only where its CUDA test passes here and
-  # the profile above (PROFILE_TRAIN=graph) timed the graphed update under GRAPH_GATE x the eager one
+  # the graphed update took under GRAPH_GATE x the eager one's time: in the profile above
+  # (PROFILE_TRAIN=graph), else in bench/update_bench.py (torch only), whose replay check must pass
   timeout 180 python3 -m pytest -q -p no:cacheprovider tests/test_gpu.py -k graph_update \
       > /tmp/logs/graph_gate_test.log 2>&1
+  rm -f /tmp/bench/update_bench/update_bench.json    # never an earlier command's
+  if [ "${PROFILE_TRAIN:-}" != graph ]; then
+    timeout $(( $(left) < 150 ? $(left) : 150 )) python3 bench/update_bench.py --device $DEV \
+        --envs $ENVS --updates 4 --out /tmp/bench/update_bench > /tmp/logs/update_bench.log 2>&1
+    echo "update_bench exit $? ($(elapsed) s)" | tee -a "$SUM"
+  fi
   python3 - "$GRAPH_GATE" /tmp/logs/graph_gate_test.log /tmp/bench/profile_train/profile_train.json \
+      /tmp/bench/update_bench/update_bench.json "${PROFILE_TRAIN:-}" \
       >> /tmp/train_sets 2>> "$SUM" <<'PY'
 import json, re, sys
 ratio = 0.8 if sys.argv[1] == "1" else float(sys.argv[1])
 log = open(sys.argv[2]).read()
 passed = re.search(r"\b1 passed\b", log) is not None and " failed" not in log
-try:
-    res = json.load(open(sys.argv[3]))
-    g = res.get("graph_update") or {"error": "not timed (PROFILE_TRAIN=graph missing)"}
-except (OSError, ValueError) as e:
-    res, g = {}, {"error": f"no profile: {e}"}
-fast = "error" not in g and g["skipped_updates"] == 0 and g["learn_s"] < ratio * res["learn_s"]
-timing = g.get("error") or f"update {g['learn_s']:.3f} s graphed, {res['learn_s']:.3f} s eager"
+def load(path):
+    try:
+        return json.load(open(path)), None
+    except (OSError, ValueError) as e:
+        return {}, str(e)
+if sys.argv[5] == "graph":                       # the profile's whole-iteration timing
+    res, err = load(sys.argv[3])
+    g = res.get("graph_update") or {"error": f"no profile: {err}" if err else "not timed"}
+    if "error" not in g:
+        g = dict(g, eager_s=res["learn_s"], graph_s=g["learn_s"], replay="not run")
+else:                                            # the update alone, with its replay check
+    res, err = load(sys.argv[4])
+    if err:
+        g = {"error": f"no update bench: {err}"}
+    else:
+        m, rc = res["modes"], res.get("replay_check") or {}
+        g = {"skipped_updates": m["eager"]["skipped_updates"] + m["graph"]["skipped_updates"],
+             "eager_s": m["eager"]["update_s"], "graph_s": m["graph"]["update_s"],
+             "replay": "passed" if rc.get("passed") else "FAILED"}
+fast = ("error" not in g and g["skipped_updates"] == 0 and g["replay"] != "FAILED"
+        and g["graph_s"] < ratio * g["eager_s"])
+timing = g.get("error") or (f"update {g['graph_s']:.3f} s graphed, {g['eager_s']:.3f} s eager, "
+                            f"replay check {g['replay']}")
 print(f"graph gate: test {'passed' if passed else 'NOT passed'}; {timing}; "
       f"train.graph_update={'true' if passed and fast else 'off'}", file=sys.stderr)
 if passed and fast:

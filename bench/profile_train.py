@@ -40,6 +40,7 @@ import torch
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from env_steps import sanity  # noqa: E402  (the bench's settle-and-check)
+from update_bench import sync_sites as update_sync_sites  # noqa: E402
 from corridorpush.evaluation.report import write_result_files  # noqa: E402
 
 SYNC_CALLS = ("cudaStreamSynchronize", "cudaDeviceSynchronize", "cudaEventSynchronize",
@@ -117,28 +118,7 @@ def sync_sites(runner, depth: int = 4) -> list[dict]:
     by count (none on a CPU; Warp's own waits do not warn)."""
     if runner.device.type != "cuda":
         return []
-    import traceback
-    import warnings
-    sites: dict[str, dict] = {}
-
-    def hook(message, category, filename, lineno, file=None, line=None):
-        if "synchroniz" not in str(message):
-            return
-        frames = [f for f in traceback.extract_stack()[:-1] if "/torch/" not in f.filename
-                  and "/warnings.py" not in f.filename][-depth:]
-        key = " <- ".join(f"{os.path.basename(f.filename)}:{f.lineno}" for f in reversed(frames))
-        rec = sites.setdefault(key, {"site": key, "calls": 0, "message": str(message)[:120]})
-        rec["calls"] += 1
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("always")
-        warnings.showwarning = hook
-        torch.cuda.set_sync_debug_mode("warn")
-        try:
-            runner.learn(1)
-        finally:
-            torch.cuda.set_sync_debug_mode(0)
-    return sorted(sites.values(), key=lambda r: -r["calls"])
+    return update_sync_sites(lambda: runner.learn(1), depth)
 
 
 def main(argv=None) -> int:
