@@ -120,6 +120,8 @@ def sync_sites(fn, depth: int = 3) -> list[dict]:
             return
         frames = [f for f in traceback.extract_stack()[:-1] if "/torch/" not in f.filename
                   and "/warnings.py" not in f.filename][-depth:]
+        if frames and frames[-1].name == "sync_sites":
+            return                 # the debug mode's own first call (session 43: eager only)
         key = " <- ".join(f"{os.path.basename(f.filename)}:{f.lineno}" for f in reversed(frames))
         sites.setdefault(key, {"site": key, "calls": 0, "message": str(message)[:100]})
         sites[key]["calls"] += 1
