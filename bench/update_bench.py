@@ -137,6 +137,18 @@ def sync_sites(fn, depth: int = 3) -> list[dict]:
     return sorted(sites.values(), key=lambda r: -r["calls"])
 
 
+def device_name(device: torch.device) -> str:
+    return (torch.cuda.get_device_name(device) if device.type == "cuda"
+            else f"CPU ({os.cpu_count()} cores)")
+
+
+@torch.no_grad()
+def max_rel_diff(ps, qs) -> float:
+    """Largest ``max|p - q| / max|p|`` over pairs of tensors (two learners' weights)."""
+    return max(float((p - q).abs().max() / p.abs().max().clamp(min=1e-6))
+               for p, q in zip(ps, qs, strict=True))
+
+
 def replay_check(cfg, dims, thresholds, envs: int, device) -> dict:
     """Graphed against eager from the same weights, rollouts and permutations, TF32 off."""
     tf32 = torch.backends.cuda.matmul.allow_tf32
@@ -156,13 +168,16 @@ def replay_check(cfg, dims, thresholds, envs: int, device) -> dict:
                 a, b = outs[0][key], outs[1][key]
                 rel = abs(a - b) / max(abs(a), 1e-6)
                 worst[key] = max(worst.get(key, 0.0), rel)
-        with torch.no_grad():
-            p_rel = max(float((p - q).abs().max() / p.abs().max().clamp(min=1e-6))
-                        for p, q in zip(eager.params, graph.params))
+        p_rel = max_rel_diff(eager.params, graph.params)
     finally:
         torch.backends.cuda.matmul.allow_tf32 = tf32
-    ok = p_rel < 1e-4 and all(v < 1e-4 for v in worst.values())
-    return {"passed": ok, "max_rel_param_diff": p_rel, "max_rel_loss_diff": worst}
+    return verdict(p_rel, worst, "max_rel_loss_diff")
+
+
+def verdict(p_rel: float, worst: dict, key: str, tol: float = 1e-4) -> dict:
+    """Passed where the weights and every compared quantity agree to ``tol`` (relative)."""
+    ok = p_rel < tol and all(v < tol for v in worst.values())
+    return {"passed": ok, "max_rel_param_diff": p_rel, key: worst}
 
 
 def main(argv=None) -> int:
@@ -180,11 +195,9 @@ def main(argv=None) -> int:
                          "2, --updates >= 1")
     device = torch.device(args.device)
     cfg, dims, thresholds = spec(args.checkpoint)
+    name = device_name(device)
     if device.type == "cuda":
         torch.backends.cuda.matmul.allow_tf32 = bool(cfg.tf32)
-        name = torch.cuda.get_device_name(device)
-    else:
-        name = f"CPU ({os.cpu_count()} cores)"
     res = {"device": name, "torch": torch.__version__, "envs": args.envs,
            "samples": args.envs * cfg.num_steps_per_env,
            "minibatch_steps": cfg.num_learning_epochs * cfg.num_mini_batches, "modes": {}}

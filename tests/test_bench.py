@@ -137,6 +137,28 @@ def test_update_bench_cpu(tmp_path, monkeypatch):
         mod.main(["--device", "cpu", "--envs", "1"])
 
 
+def test_graph_train_check_cpu(tmp_path, monkeypatch):
+    """bench/graph_train_check.py on CPU (toy task, 8 envs, 2 + 1 iterations through a
+    checkpoint): the two runs' records agree, and a run of another seed fails the check."""
+    spec = importlib.util.spec_from_file_location("graph_train_check",
+                                                  ROOT / "bench" / "graph_train_check.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main(["--device", "cpu", "--envs", "8", "--iterations", "2",
+                     "--resume-iterations", "1", "--out", str(tmp_path)]) == 0
+    r = json.loads((tmp_path / "graph_train_check.json").read_text())
+    assert r["check"]["passed"] and r["check"]["max_rel_param_diff"] == 0.0
+    for m in r["modes"].values():
+        assert len(m["history"]) == 3 and m["update_s"] > 0 and m["skipped_updates"] == 0
+    cpu = mod.torch.device("cpu")
+    a = mod.train(8, cpu, False, 2, 0, str(tmp_path))
+    monkeypatch.setattr(mod, "SEED", 2)
+    b = mod.train(8, cpu, True, 2, 0, str(tmp_path))
+    assert not mod.compare(a, b)["passed"]
+    with pytest.raises(SystemExit, match="--resume-iterations -1"):
+        mod.main(["--device", "cpu", "--resume-iterations", "-1"])
+
+
 def test_protocol_probe_cpu(tmp_path):
     """bench/protocol_probe.py: one Table XI cell per protocol variant with the shipped policy
     (2 trials, 1 s episodes on CPU); bad input stops with the parameter named."""
