@@ -33,7 +33,7 @@ from corridorpush.learn.runner import OnPolicyRunner  # noqa: E402
 from corridorpush.learn.toy import TOY_CAT_P_MAX, PointMassCorridor, ToyConfig  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from update_bench import device_name, max_rel_diff, verdict  # noqa: E402
+from update_bench import device_name, max_rel_diff, spec, verdict  # noqa: E402
 
 KEYS = ("mean_step_reward", "surrogate", "value_function", "approx_kl", "cost_value_function",
         "learning_rate")
@@ -42,8 +42,10 @@ SEED = 1
 
 def _runner(envs: int, device, graph: bool, run_dir: str) -> OnPolicyRunner:
     env = PointMassCorridor(ToyConfig(), num_envs=envs, device=device, seed=SEED)
-    cfg = TrainConfig(cat_p_max=TOY_CAT_P_MAX, graph_update=graph, seed=SEED, tf32=False,
-                      save_interval=10 ** 6)
+    shipped = spec()[0]           # the shipped policy's networks and PPO settings
+    cfg = TrainConfig.from_dict({**shipped.to_dict(), "cat_p_max": TOY_CAT_P_MAX,
+                                 "graph_update": graph, "seed": SEED, "tf32": False,
+                                 "save_interval": 10 ** 6})
     return OnPolicyRunner(env, cfg, run_dir, verbose=False, tensorboard=False)
 
 
