@@ -55,19 +55,19 @@ def train(envs: int, device, graph: bool, iterations: int, resume_iterations: in
     run_dir = os.path.join(root, "graph" if graph else "eager")
     runner = _runner(envs, device, graph, run_dir)
     hist = runner.learn(iterations)
-    graphed = runner.alg._graph is not None
+    graphed = runner.alg.graph_captured
     if resume_iterations:
         runner = _runner(envs, device, graph, run_dir)
         runner.load(run_dir)
         hist += runner.learn(resume_iterations)
-        graphed = graphed and runner.alg._graph is not None
+        graphed = graphed and runner.alg.graph_captured
     skip = min(3, len(hist) - 1)                      # compiles, the capture
     return {"history": [{k: h[k] for k in KEYS + ("collection_time", "learn_time")}
                         for h in hist],
             "collection_s": statistics.median(h["collection_time"] for h in hist[skip:]),
             "update_s": statistics.median(h["learn_time"] for h in hist[skip:]),
             "skipped_updates": sum(h["skipped_updates"] for h in hist),
-            "graph_captured": bool(graphed and device.type == "cuda"),
+            "graph_captured": graphed,
             "params": [p.detach().cpu() for p in runner.alg.params]}
 
 

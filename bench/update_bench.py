@@ -41,6 +41,7 @@ import torch
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from corridorpush.config import SimConfig, TrainConfig  # noqa: E402
 from corridorpush.evaluation.report import write_result_files  # noqa: E402
+from corridorpush.learn.checkpoint import read_checkpoint  # noqa: E402
 from corridorpush.learn.modules import ActorCritic, CostCritic  # noqa: E402
 from corridorpush.learn.ppo import PPO  # noqa: E402
 
@@ -55,7 +56,7 @@ def _sync(device: torch.device) -> None:
 
 def spec(path: str = SHIPPED) -> tuple[TrainConfig, dict, list[float]]:
     """(train config, dims, cost thresholds) of a policy or learner checkpoint."""
-    ck = torch.load(path, map_location="cpu", weights_only=False)
+    ck = read_checkpoint(path)
     sim = SimConfig.from_dict(ck["configs"]["sim"])
     return TrainConfig.from_dict(ck["configs"]["train"]), dict(ck["dims"]), list(
         sim.cost.thresholds)
@@ -106,8 +107,7 @@ def time_mode(alg: PPO, envs: int, dims: dict, device, updates: int) -> dict:
             ups.append(t2 - t1)
     return {"fill_s": statistics.median(fills), "update_s": statistics.median(ups),
             "update_s_all": ups, "skipped_updates": sum(o["skipped_updates"] for o in outs),
-            "graphed": isinstance(getattr(alg, "_graph", None), getattr(
-                torch.cuda, "CUDAGraph", ()))}
+            "graphed": alg.graph_captured}
 
 
 def sync_sites(fn, depth: int = 3) -> list[dict]:

@@ -186,6 +186,12 @@ class PPO:
         self.storage: RolloutStorage | None = None
         self._t: dict[str, torch.Tensor] = {}
 
+    @property
+    def graph_captured(self) -> bool:
+        """Whether the minibatch step is held as a captured CUDA graph now (``graph_update``
+        on a CUDA device, after its first update; never on a CPU, where it runs eagerly)."""
+        return isinstance(self._graph, torch.cuda.CUDAGraph)
+
     def init_storage(self, num_envs: int, num_actor_obs: int, num_critic_obs: int,
                      num_actions: int) -> None:
         self.storage = RolloutStorage(num_envs, self.cfg.num_steps_per_env, num_actor_obs,
@@ -334,7 +340,7 @@ class PPO:
         g["enable"].fill_(True)
         for idx in indices:
             g["idx"].copy_(idx)
-            if isinstance(self._graph, torch.cuda.CUDAGraph):
+            if self.graph_captured:
                 self._graph.replay()
             else:
                 self.optimizer.zero_grad(set_to_none=True)
