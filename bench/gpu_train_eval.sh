@@ -18,6 +18,9 @@
 #                     (a policy file such as corridorpush/policies/full.pt warm-starts it)
 #   CMD_S=560         the whole command's wall budget [s]: training stops in time for what follows
 #   SETS="k=v ..."    extra --set overrides of a new run
+#   CONFIG_FROM=corridorpush/policies/full.pt  new runs from scratch (no RESUME_FROM) take this
+#                     checkpoint's config (the shipped one: entropy_coef 0.003, corridor_buffer
+#                     0.05, ...) instead of the preset's paper defaults; SETS go on top
 #   RUN_NAME=x        train into /tmp/runs/x instead (e.g. a variant seeded with
 #                     RESUME_FROM=/tmp/runs/full/model_latest.pt)
 #   PRESET="full noc noa" RUN_NAMES="full_scratch noc noa"  train several runs at once, sharing
@@ -36,7 +39,7 @@
 #                     lines that synchronise; PROFILE_TRAIN=graph also times train.graph_update
 #   GRAPH_GATE=1      new runs get train.graph_update=true where the CUDA test of it passes here
 #                     and the graphed update took under 0.8 (or GRAPH_GATE=0.7 ...) of the eager
-#                     one's time: timed by PROFILE_TRAIN=graph where given, else by
+#                     one's time, else false (without the gate: the default, on for CUDA): timed by PROFILE_TRAIN=graph where given, else by
 #                     bench/update_bench.py at $ENVS envs (the update alone, torch only, about
 #                     20 s), whose replay check at the training's size must pass too
 #   EVAL="full noc"   Table XI for these runs (216 trials per cell), PLAY=1 the missions (Full)
@@ -108,6 +111,7 @@ if [ -n "${PROFILE_TRAIN:-}" ]; then
   # where a training iteration's time goes (bench/profile_train.py), with the run's config
   pt=(); for kv in ${SETS:-} $(cat /tmp/train_sets 2>/dev/null); do pt+=(--set "$kv"); done
   [ -n "${RESUME_FROM:-}" ] && pt+=(--checkpoint "$RESUME_FROM")
+  [ -z "${RESUME_FROM:-}" ] && [ -n "${CONFIG_FROM:-}" ] && pt+=(--config-from "$CONFIG_FROM")
   [ "$PROFILE_TRAIN" = graph ] && pt+=(--graph-update)
   pp=(${PRESET:-full})   # the first run's preset where several train (session 41: "full full" failed)
   rm -f /tmp/bench/profile_train/profile_train.json   # GRAPH_GATE must not read an earlier command's
@@ -159,9 +163,8 @@ fast = ("error" not in g and g["skipped_updates"] == 0 and g["replay"] != "FAILE
 timing = g.get("error") or (f"update {g['graph_s']:.3f} s graphed, {g['eager_s']:.3f} s eager, "
                             f"replay check {g['replay']}")
 print(f"graph gate: test {'passed' if passed else 'NOT passed'}; {timing}; "
-      f"train.graph_update={'true' if passed and fast else 'off'}", file=sys.stderr)
-if passed and fast:
-    print("train.graph_update=true")
+      f"train.graph_update={'true' if passed and fast else 'false'}", file=sys.stderr)
+print(f"train.graph_update={'true' if passed and fast else 'false'}")   # the default would graph
 PY
   tail -n 3 /tmp/logs/graph_gate_test.log | tee -a "$SUM"
 fi
@@ -187,6 +190,7 @@ train_run() {   # $1 run name, $2 preset, $3 budget [s], $4 seed checkpoint of a
   if [ -f "$RUN/model_latest.pt" ]; then args+=(--resume "$RUN")
   else
     [ -n "$4" ] && args+=(--resume "$4")
+    [ -z "$4" ] && [ -n "${CONFIG_FROM:-}" ] && args+=(--config-from "$CONFIG_FROM")
     for kv in ${SETS:-} ${5//,/ } $(cat /tmp/train_sets 2>/dev/null) sim.terrain.kind=\"$TERRAIN\"; do args+=(--set "$kv"); done
   fi
   echo "train $NAME ($2) for $3 s: ${args[*]}" | tee -a "$SUM"

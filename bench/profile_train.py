@@ -68,8 +68,11 @@ def build(args):
     add_train_parser(parser.add_subparsers(dest="command", required=True))
     argv = ["train", "--task", "push", "--preset", args.preset, "--num-envs", str(args.envs)]
     argv += ["--resume", args.checkpoint] if args.checkpoint else []
+    argv += ["--config-from", args.config_from] if args.config_from else []
     argv += [a for kv in args.set for a in ("--set", kv)]
-    _, sim_cfg, train_cfg, _, ck_path, _ = _configs(parser.parse_args(argv))
+    _, sim_cfg, train_cfg, _, ck_path, _, _ = _configs(parser.parse_args(argv))
+    if not any(kv.startswith("train.graph_update=") for kv in args.set):
+        train_cfg.graph_update = False     # the eager baseline; --graph-update times the graph
     sim = Sim(sim_cfg, num_envs=args.envs, device=args.device, seed=0, validate_actions=False)
     runner = OnPolicyRunner(sim, train_cfg, None, sim_cfg=sim_cfg, tensorboard=False,
                             verbose=False)
@@ -130,6 +133,9 @@ def main(argv=None) -> int:
     p.add_argument("--checkpoint", default=None,
                    help="policy or learner checkpoint to start from, with its saved configs (default: the "
                         "preset, fresh networks)")
+    p.add_argument("--config-from", default=None, metavar="CHECKPOINT",
+                   help="fresh networks with this checkpoint's saved configs (as corridorpush "
+                        "train --config-from)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="sim.<field>=... or train.<field>=... (as corridorpush train --set)")
     p.add_argument("--graph-update", action="store_true",

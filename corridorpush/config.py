@@ -258,13 +258,15 @@ class TrainConfig:
     ``allow_tf32``; set for the process by the runner). The PPO update is 20 mini-batch steps of
     three 512-256-128 MLPs over 24 576 samples, about 3 TFLOP an iteration: some 50 ms at an
     H100's plain-FP32 rate. The Sim does not use torch matmuls."""
-    graph_update: bool = False
-    """On CUDA, replay each minibatch step of the PPO update (gather, losses, backward, clip,
+    graph_update: bool | None = None
+    """Replay each minibatch step of the PPO update (gather, losses, backward, clip,
     learning-rate rule, Adam) as one captured CUDA graph instead of hundreds of kernel launches
-    from Python (``PPO._static_steps``; on a CPU the same static step runs eagerly). Session 40
-    measured the eager update at 0.215 s an iteration on an H100 (20 minibatches, 9 590 kernel
-    launches an iteration with the collection): host-bound, since its arithmetic is some 3 TFLOP.
-    Off by default until timed on a GPU; not with several ranks."""
+    from Python (``PPO._static_steps``). ``None`` (default): on where it captures, a CUDA device
+    with one rank, else the eager update; ``true``: the static step everywhere (on a CPU it runs
+    eagerly, some 15 % slower than the eager update there; with several ranks it stays off, with
+    a warning); ``false``: the eager update. On a GPU the eager update is host-bound: 0.182 s
+    against 0.055 s graphed at 4 096 envs on an NVIDIA H200, the same steps to the bit (session
+    44, which trained Full with it from scratch: 0.29 s an iteration; docs/training.md)."""
 
     def validate(self) -> "TrainConfig":
         check_int("train.num_steps_per_env", self.num_steps_per_env, 1, 10000)
@@ -293,6 +295,9 @@ class TrainConfig:
         check_int("train.save_interval", self.save_interval, 1, 10**9)
         check_seed(self.seed, "train.")
         _check_bool_fields(self, "train.")
+        if self.graph_update is not None and not isinstance(self.graph_update, bool):
+            raise ValueError(f"train.graph_update must be true, false or null (on where it "
+                             f"captures), got {self.graph_update!r}")
         return self
 
     def to_dict(self) -> dict[str, Any]:

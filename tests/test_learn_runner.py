@@ -1,16 +1,18 @@
 """Runner: exact resume, checkpoints, bad input, inference policy, logs and the train CLI."""
 
+import argparse
 import csv
 import json
 import math
 import warnings
+from pathlib import Path
 
 import pytest
 import torch
 
 from corridorpush.config import TrainConfig
 from corridorpush.learn import checkpoint as ckpt_io
-from corridorpush.learn.cli import main
+from corridorpush.learn.cli import _configs, add_train_parser, main
 from corridorpush.learn.runner import MAX_BAD_ROLLOUTS, OnPolicyRunner
 from corridorpush.learn.toy import TOY_CAT_P_MAX, PointMassCorridor, ToyConfig
 
@@ -245,6 +247,47 @@ def test_cli_time_limit_and_bad_input(tmp_path, capsys):
         main(["train", "--help"])
     assert e.value.code == 0
     assert "--resume PATH_OR_RUN_DIR" in capsys.readouterr().out
+
+
+def test_cli_config_from(tmp_path, capsys):
+    """--config-from trains from scratch with a checkpoint's config: its overrides carry over,
+    its weights and counters do not; bad combinations are refused by name."""
+    src = tmp_path / "src"
+    rc = main(["train", "--task", "toy", "--max-iterations", "2", "--run-dir", str(src),
+               "--set", "train.entropy_coef=0.005", "--set", "train.save_interval=2",
+               "--no-tensorboard", *NET])
+    assert rc == 0
+    new = tmp_path / "new"
+    rc = main(["train", "--config-from", str(src), "--max-iterations", "1", "--run-dir",
+               str(new), "--set", "train.gamma=0.98", "--no-tensorboard"])
+    assert rc == 0 and "resumed" not in capsys.readouterr().out
+    conf = json.loads((new / "config.json").read_text())
+    assert conf["task"] == "toy" and conf["train"]["entropy_coef"] == 0.005
+    assert conf["train"]["actor_hidden_dims"] == [16, 16] and conf["train"]["gamma"] == 0.98
+    assert conf["train"]["max_iterations"] == 1
+    with open(new / "progress.csv") as f:
+        assert [int(x["iteration"]) for x in csv.DictReader(f)] == [1]
+    trained = torch.load(src / "model_latest.pt", weights_only=False)
+    fresh = torch.load(new / "model_latest.pt", weights_only=False)
+    assert fresh["iteration"] == 1 and trained["iteration"] == 2
+    assert not torch.equal(fresh["policy"]["actor.0.weight"], trained["policy"]["actor.0.weight"])
+    assert fresh["counters"]["env_steps"] < trained["counters"]["env_steps"]
+    rc = main(["train", "--config-from", str(src), "--resume", str(src)])
+    assert rc == 2 and "--config-from and --resume exclude each other" in capsys.readouterr().err
+    rc = main(["train", "--config-from", str(src), "--task", "push"])
+    assert rc == 2 and "given to --config-from is a toy run" in capsys.readouterr().err
+    rc = main(["train", "--config-from", str(tmp_path / "missing")])
+    assert rc == 2 and "checkpoint not found" in capsys.readouterr().err
+    # the shipped policy's config, read without building a Sim; its preset is its own
+    policies = Path(ckpt_io.__file__).parents[1] / "policies"
+    parser = argparse.ArgumentParser(allow_abbrev=False)
+    add_train_parser(parser.add_subparsers(dest="command", required=True))
+    task, sim, train, _, ck_path, _, preset_name = _configs(parser.parse_args(
+        ["train", "--config-from", str(policies / "full.pt"), "--num-envs", "8"]))
+    assert (task, preset_name, ck_path, sim.num_envs) == ("push", "full", None, 8)
+    assert train.entropy_coef == 0.003 and sim.cost.corridor_buffer == 0.05
+    rc = main(["train", "--config-from", str(policies / "noc.pt"), "--preset", "full"])
+    assert rc == 2 and "is a noc run" in capsys.readouterr().err
 
 
 def test_cli_time_limit_counts_the_start_up(tmp_path, monkeypatch):

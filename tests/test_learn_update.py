@@ -12,6 +12,7 @@ from torch import nn
 from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils._pytree import tree_leaves
 
+from corridorpush.config import TrainConfig
 from corridorpush.learn.ppo import LR_MAX, LR_MIN
 from test_learn_losses import _fill, _ppo, _rollout
 
@@ -181,6 +182,22 @@ def test_graph_update_is_refused_with_several_ranks():
     with pytest.warns(UserWarning, match="graph_update is not supported with several ranks"):
         alg = PPO(base.policy, base.cost_critic, base.cfg, [0.0, 0.0], "cpu", dist=object())
     assert not alg.graph_update
+
+
+def test_graph_update_default_is_on_where_it_captures(recwarn):
+    """train.graph_update None (the default): the eager update on a CPU and with several ranks
+    (no warning: nothing was asked for), the static step where asked for on a CPU; a value that
+    is not a bool or null is refused by name."""
+    from corridorpush.learn.ppo import PPO
+    assert TrainConfig().graph_update is None
+    auto = _ppo()
+    assert auto.cfg.graph_update is None and not auto.graph_update   # CPU: eager
+    assert _ppo(graph_update=True).graph_update and not _ppo(graph_update=False).graph_update
+    alg = PPO(auto.policy, auto.cost_critic, auto.cfg, [0.0, 0.0], "cpu", dist=object())
+    assert not alg.graph_update
+    assert not [w for w in recwarn if "graph_update" in str(w.message)]
+    with pytest.raises(ValueError, match="train.graph_update must be true, false or null"):
+        TrainConfig(graph_update="yes").validate()
 
 
 class _StepRecord(TorchDispatchMode):

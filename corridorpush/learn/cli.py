@@ -13,6 +13,7 @@ Examples::
     corridorpush train --num-envs 4096 --max-iterations 1500 --run-dir runs/full
     corridorpush train --preset noc --set train.constraint_method=both --set sim.terrain.kind=flat
     corridorpush train --resume runs/full --time-limit-s 540      # continue up to 1500 in total
+    corridorpush train --config-from corridorpush/policies/full.pt   # the shipped config, from scratch
     corridorpush train --task toy --num-envs 256 --max-iterations 50 --device cpu
     torchrun --nproc-per-node 4 -m corridorpush train --num-envs 4096 --run-dir runs/full4
 """
@@ -48,7 +49,7 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--task", choices=TASKS, default=None,
                    help="push: the Go2 box-pushing Sim; toy: point mass in a corridor "
                         "(default: push, or the resumed run's task)")
-    p.add_argument("--preset", choices=tuple(PRESETS), default="full",
+    p.add_argument("--preset", choices=tuple(PRESETS), default=None,
                    help="SimConfig preset (Full / NoC / NoA ablations); push only (default: full)")
     p.add_argument("--num-envs", type=int, default=None,
                    help="parallel envs (per rank under torchrun; default: the config's, 4096 "
@@ -64,6 +65,11 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
                    help="continue from a checkpoint file or a run folder's model_latest.pt; a "
                         "policy-only file (the shipped corridorpush/policies/full.pt) warm-starts "
                         "the networks with a fresh optimizer, envs and curriculum")
+    p.add_argument("--config-from", default=None, metavar="PATH_OR_RUN_DIR",
+                   help="train from scratch with the config (task, sim, train) stored in this "
+                        "checkpoint file or run folder, none of its weights; --set, --num-envs, "
+                        "--seed and --max-iterations apply on top (e.g. the shipped "
+                        "corridorpush/policies/full.pt: the config that trained it)")
     p.add_argument("--seed", type=int, default=None, help="train.seed (also seeds the env)")
     p.add_argument("--set", action="append", default=[], dest="overrides",
                    metavar="KEY=VALUE",
@@ -91,27 +97,49 @@ def _split_overrides(items: list[str]) -> dict[str, list[str]]:
     return out
 
 
+def _checkpoint_configs(path, task_arg: str | None, option: str):
+    """(checkpoint path, checkpoint dict, task, sim_cfg | None, train_cfg, toy_cfg | None,
+    preset name | None) stored in the checkpoint file or run folder given to ``option``."""
+    ck_path = ckpt_io.resolve_checkpoint(path)
+    ck = ckpt_io.read_checkpoint(ck_path)
+    conf = ck["configs"]
+    extra = conf.get("extra") or {}
+    task = extra.get("task", "push")
+    if task_arg is not None and task_arg != task:
+        raise ValueError(f"--task {task_arg} but the checkpoint {ck_path} given to {option} is "
+                         f"a {task} run")
+    train = TrainConfig.from_dict(conf["train"])
+    sim = SimConfig.from_dict(conf["sim"]) if conf.get("sim") else None
+    toy = ToyConfig(**{k: tuple(v) if isinstance(v, list) else v
+                       for k, v in extra["toy"].items()}) if task == "toy" else None
+    return ck_path, ck, task, sim, train, toy, extra.get("preset")
+
+
 def _configs(args):
     """(task, sim_cfg | None, train_cfg, toy_cfg | None, checkpoint path | None, whether that
-    checkpoint is a policy-only file)."""
+    checkpoint is a policy-only file, preset name | None)."""
     ck_path, policy_only = None, False
-    if args.resume is not None:
-        ck_path = ckpt_io.resolve_checkpoint(args.resume)
-        ck = ckpt_io.read_checkpoint(ck_path)
-        policy_only = bool(ck.get("policy_only"))
-        conf = ck["configs"]
-        extra = conf.get("extra") or {}
-        task = extra.get("task", "push")
-        if args.task is not None and args.task != task:
-            raise ValueError(f"--task {args.task} but the checkpoint {ck_path} is a {task} run")
-        train = TrainConfig.from_dict(conf["train"])
-        sim = SimConfig.from_dict(conf["sim"]) if conf.get("sim") else None
-        toy = ToyConfig(**{k: tuple(v) if isinstance(v, list) else v
-                           for k, v in extra["toy"].items()}) if task == "toy" else None
+    config_from = getattr(args, "config_from", None)
+    if config_from is not None and args.resume is not None:
+        raise ValueError("--config-from and --resume exclude each other: --resume continues "
+                         "(or warm-starts) from the checkpoint's config and weights, "
+                         "--config-from takes its config alone and starts from scratch")
+    if args.resume is not None or config_from is not None:
+        option = "--resume" if args.resume is not None else "--config-from"
+        path, ck, task, sim, train, toy, preset_name = _checkpoint_configs(
+            args.resume if args.resume is not None else config_from, args.task, option)
+        if args.preset is not None and preset_name is not None and args.preset != preset_name:
+            raise ValueError(f"--preset {args.preset} but the checkpoint {path} given to "
+                             f"{option} is a {preset_name} run (its config holds the preset's "
+                             "fields: leave --preset out)")
+        if args.resume is not None:
+            ck_path, policy_only = path, bool(ck.get("policy_only"))
+        preset_name = preset_name or (args.preset if task == "push" else None)
     else:
         task = args.task or "push"
+        preset_name = (args.preset or "full") if task == "push" else None
         train = TrainConfig()
-        sim = preset(args.preset) if task == "push" else None
+        sim = preset(preset_name) if task == "push" else None
         toy = ToyConfig() if task == "toy" else None
         if task == "toy":
             train.cat_p_max = TOY_CAT_P_MAX
@@ -137,7 +165,7 @@ def _configs(args):
         sim.validate()
     if toy is not None:
         toy.validate()
-    return task, sim, train, toy, ck_path, policy_only
+    return task, sim, train, toy, ck_path, policy_only, preset_name
 
 
 def run_train(args: argparse.Namespace) -> int:
@@ -146,7 +174,7 @@ def run_train(args: argparse.Namespace) -> int:
     ctx = None
     t_start = time.perf_counter()
     try:
-        task, sim, train, toy, ck_path, policy_only = _configs(args)
+        task, sim, train, toy, ck_path, policy_only, preset_name = _configs(args)
         if args.time_limit_s is not None and args.time_limit_s <= 0:
             raise ValueError(f"--time-limit-s {args.time_limit_s}; allowed range (0, inf)")
         if distributed.world_size_from_env() > 1:
@@ -176,7 +204,7 @@ def run_train(args: argparse.Namespace) -> int:
                       validate_actions=False)
             if ctx is not None:
                 distributed.sync_curriculum_share(env, ctx)
-        extra = {"task": task, "preset": args.preset if task == "push" else None,
+        extra = {"task": task, "preset": preset_name if task == "push" else None,
                  "toy": toy.to_dict() if toy is not None else None}
         runner = OnPolicyRunner(env, train, run_dir, sim_cfg=sim, extra_config=extra,
                                 log_interval=args.log_interval,

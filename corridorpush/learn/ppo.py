@@ -173,14 +173,17 @@ class PPO:
         self.kappa = penalty_weight(0, cfg.np3o_penalty_init, cfg.np3o_penalty_growth,
                                     cfg.np3o_penalty_max)
         self._kappa = torch.tensor(self.kappa, dtype=torch.float32, device=self.device)
-        self.graph_update = bool(cfg.graph_update)
-        """Run the minibatch steps from static buffers, replayed as one CUDA graph each on a
-        CUDA device (:meth:`_static_steps`); not with several ranks (their all-reduce runs
-        eagerly), where the update stays eager with a warning."""
-        if self.graph_update and dist is not None:
+        want = cfg.graph_update
+        if want is None:               # on where it captures
+            want = self.device.type == "cuda" and dist is None
+        elif want and dist is not None:
             warnings.warn("train.graph_update is not supported with several ranks: the update "
                           "runs eagerly")
-            self.graph_update = False
+            want = False
+        self.graph_update = bool(want)
+        """Run the minibatch steps from static buffers, replayed as one CUDA graph each on a
+        CUDA device (:meth:`_static_steps`); not with several ranks (their all-reduce runs
+        eagerly). ``train.graph_update`` None turns it on for a CUDA device with one rank."""
         self._graph = None             # captured lazily at the first graphed update
         self._g: dict[str, torch.Tensor] = {}
         self.storage: RolloutStorage | None = None
