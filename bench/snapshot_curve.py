@@ -15,6 +15,12 @@ so that a run trained over several sessions gets one curve without evaluating ol
 again:
 
     python bench/snapshot_curve.py --merge s28/curve.json --snapshots s29/*.pt --out s29/curve
+
+``--compare LABEL=curve.json ...`` draws other runs' curves (measured on the same trials) beside
+this one, or alone, in ``compare.png`` (success against minutes and against iterations) and
+``compare.md``:
+
+    python bench/snapshot_curve.py --compare s40=s40/curve.json s44=s44/curve.json --out cmp
 Runs on CPU or GPU (``--device``).
 """
 
@@ -56,27 +62,72 @@ MERGE_KEYS = ("trials_per_cell", "sizes", "levels", "seed")
 the evaluation is the same on CPU and GPU up to float rounding)."""
 
 
-def merged_rows(paths: list[str], meta: dict) -> list[dict]:
-    """The rows of earlier ``curve.json`` files; SystemExit naming ``--merge`` where a file is
+def merged_rows(paths: list[str], meta: dict, option: str = "--merge") -> list[dict]:
+    """The rows of earlier ``curve.json`` files; SystemExit naming ``option`` where a file is
     missing, is not a curve, or was measured on other trials than ``meta`` describes."""
     import json
     rows = []
     for spec in paths:
         p = Path(spec)
         if not p.is_file():
-            raise SystemExit(f"--merge: {p} does not exist")
+            raise SystemExit(f"{option}: {p} does not exist")
         try:
             d = json.loads(p.read_text())
             old, new_rows = d["meta"], list(d["rows"])
         except (ValueError, KeyError, TypeError) as e:
-            raise SystemExit(f"--merge: {p} is not a curve.json of this script ({e})") from None
+            raise SystemExit(f"{option}: {p} is not a curve.json of this script ({e})") from None
         for key in MERGE_KEYS:
             a, b = old.get(key), meta[key]
             if (list(a) if isinstance(a, (list, tuple)) else a) != b:
-                raise SystemExit(f"--merge: {p} has {key} = {a}, this curve {b}: the rows "
+                raise SystemExit(f"{option}: {p} has {key} = {a}, this curve {b}: the rows "
                                  "would not be measured on the same trials")
         rows += new_rows
     return rows
+
+
+def compared_curves(specs: list[str], meta: dict) -> list[tuple[str, list[dict]]]:
+    """``LABEL=curve.json`` specs as (label, rows by iteration); each curve must be measured on
+    the trials ``meta`` describes (SystemExit naming ``--compare`` otherwise)."""
+    out = []
+    for spec in specs:
+        label, sep, path = spec.partition("=")
+        if not sep or not label or not path:
+            raise SystemExit(f"--compare {spec!r}: give LABEL=path/to/curve.json")
+        if label in (lb for lb, _ in out):
+            raise SystemExit(f"--compare: label {label!r} given twice")
+        rows = merged_rows([path], meta, "--compare")
+        out.append((label, sorted(rows, key=lambda r: r["iteration"])))
+    return out
+
+
+def plot_compare(curves: list[tuple[str, list[dict]]], trials: int, out: Path) -> None:
+    """``compare.png``: Table XI success of each curve against its run's training minutes
+    (left) and iterations (right); ``compare.md``: the rows side by side, one block a curve."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, (ax_t, ax_i) = plt.subplots(1, 2, figsize=(10.0, 3.8), sharey=True)
+    for label, rows in curves:
+        y = [r["success_rate"] for r in rows]
+        ax_t.plot([r["minutes"] for r in rows], y, marker="o", label=label)
+        ax_i.plot([r["iteration"] for r in rows], y, marker="o", label=label)
+    ax_t.set_xlabel("training time [min], each run's clock")
+    ax_i.set_xlabel("iteration")
+    ax_t.set_ylabel(f"Table XI success [%] ({trials} trials a cell)")
+    for ax in (ax_t, ax_i):
+        ax.grid(alpha=0.3)
+    ax_t.legend()
+    fig.tight_layout()
+    fig.savefig(out / "compare.png", dpi=120)
+    plt.close(fig)
+    lines = [f"Table XI success [%], {trials} trials a cell, against each run's training minutes", ""]
+    for label, rows in curves:
+        lines += [f"**{label}**", "", "| iteration | training [min] | success [%] | arrival [%] |",
+                  "|---:|---:|---:|---:|"]
+        lines += [f"| {r['iteration']} | {r['minutes']:.1f} | {r['success_rate']:.1f} | "
+                  f"{r['arrival_rate']:.1f} |" for r in rows]
+        lines.append("")
+    (out / "compare.md").write_text("\n".join(lines))
 
 
 def main(argv=None) -> int:
@@ -86,6 +137,11 @@ def main(argv=None) -> int:
                    help="checkpoint files, run folders or <run>_snapshots.tgz")
     p.add_argument("--merge", nargs="+", default=[],
                    help="curve.json files of earlier runs of this script to add to the curve")
+    p.add_argument("--compare", nargs="+", default=[], metavar="LABEL=CURVE_JSON",
+                   help="curve.json files of other runs (same trials) drawn beside this one in\n"
+                        "compare.png (success against minutes and iterations) and compare.md")
+    p.add_argument("--label", default="this run",
+                   help="this curve's name in compare.png (with --snapshots or --merge)")
     p.add_argument("--trials", type=int, default=36, help="trials per Table XI cell")
     p.add_argument("--sizes", type=float, nargs="+", default=[0.3, 0.4, 0.5])
     p.add_argument("--levels", type=int, nargs="+", default=[1, 2], choices=[1, 2])
@@ -97,18 +153,25 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     if not 1 <= args.trials <= 10000:
         raise SystemExit(f"--trials {args.trials}: allowed range [1, 10000]")
-    if not args.snapshots and not args.merge:
-        raise SystemExit("--snapshots or --merge: give at least one")
+    if not args.snapshots and not args.merge and not args.compare:
+        raise SystemExit("--snapshots, --merge or --compare: give at least one")
     meta = {"trials_per_cell": args.trials, "sizes": args.sizes, "levels": args.levels,
             "seed": args.seed, "device": args.device}
     merged = merged_rows(args.merge, meta)
+    others = compared_curves(args.compare, meta)
+    if args.label in (lb for lb, _ in others):
+        raise SystemExit(f"--label {args.label!r} is also a --compare label")
+    out = Path(args.out)
+    if not args.snapshots and not args.merge:       # a comparison of finished curves alone
+        out.mkdir(parents=True, exist_ok=True)
+        plot_compare(others, args.trials, out)
+        return 0
     import numpy as np
     import torch
     from corridorpush.env import quiet_warp
     quiet_warp()
     from corridorpush.evaluation import harness, metrics
 
-    out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -160,6 +223,8 @@ def main(argv=None) -> int:
     fig.tight_layout()
     fig.savefig(out / "curve.png", dpi=120)
     plt.close(fig)
+    if others:
+        plot_compare([(args.label, rows), *others], args.trials, out)
     return 0
 
 

@@ -323,8 +323,34 @@ def test_actor_snapshot_and_snapshot_curve(tmp_path):
     (tmp_path / "bad.json").write_text("{}")
     with pytest.raises(SystemExit, match="--merge: .* is not a curve.json"):
         mod.main(["--merge", str(tmp_path / "bad.json"), "--out", str(tmp_path / "m")])
-    with pytest.raises(SystemExit, match="--snapshots or --merge"):
+    with pytest.raises(SystemExit, match="--snapshots, --merge or --compare"):
         mod.main(["--out", str(tmp_path / "m")])
+    # --compare: other runs' curves beside this one (or alone), on the same trials only
+    other = json.loads((out / "curve.json").read_text())
+    other["rows"] = [dict(r, iteration=r["iteration"] + 50, minutes=r["minutes"] + 1.0,
+                          success_rate=50.0) for r in other["rows"]]
+    (tmp_path / "other.json").write_text(json.dumps(other))
+    cmp = tmp_path / "cmp"
+    assert mod.main(["--compare", f"b={tmp_path / 'other.json'}", "--merge",
+                     str(out / "curve.json"), "--label", "a", *small, "--out", str(cmp)]) == 0
+    md = (cmp / "compare.md").read_text()
+    assert "**a**" in md and "**b**" in md and "| 50.0 |" in md
+    assert (cmp / "compare.png").stat().st_size > 5000 and (cmp / "curve.json").is_file()
+    alone = tmp_path / "alone"
+    assert mod.main(["--compare", f"x={out / 'curve.json'}", f"y={tmp_path / 'other.json'}",
+                     *small, "--out", str(alone)]) == 0
+    assert (alone / "compare.png").is_file() and not (alone / "curve.json").exists()
+    for bad, why in (([f"{out / 'curve.json'}"], "give LABEL="),
+                     ([f"x={out / 'curve.json'}", f"x={tmp_path / 'other.json'}"], "given twice"),
+                     ([f"x={tmp_path / 'none.json'}"], "--compare: .* does not exist")):
+        with pytest.raises(SystemExit, match=why):
+            mod.main(["--compare", *bad, *small, "--out", str(alone)])
+    with pytest.raises(SystemExit, match="--compare: .* has seed"):
+        mod.main(["--compare", f"x={out / 'curve.json'}", *small, "--seed", "1",
+                  "--out", str(alone)])
+    with pytest.raises(SystemExit, match="--label 'x' is also a --compare label"):
+        mod.main(["--compare", f"x={out / 'curve.json'}", "--merge", str(out / "curve.json"),
+                  "--label", "x", *small, "--out", str(alone)])
     with pytest.raises(SystemExit, match="--trials"):
         mod.main(["--snapshots", str(src), "--trials", "0", "--out", str(out)])
     with pytest.raises(SystemExit, match="--snapshots"):
