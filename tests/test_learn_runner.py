@@ -260,7 +260,9 @@ def test_cli_config_from(tmp_path, capsys):
     new = tmp_path / "new"
     rc = main(["train", "--config-from", str(src), "--max-iterations", "1", "--run-dir",
                str(new), "--set", "train.gamma=0.98", "--no-tensorboard"])
-    assert rc == 0 and "resumed" not in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert rc == 0 and "resumed" not in out
+    assert ", eager update) for 1 iterations" in out        # graph_update None on a CPU
     conf = json.loads((new / "config.json").read_text())
     assert conf["task"] == "toy" and conf["train"]["entropy_coef"] == 0.005
     assert conf["train"]["actor_hidden_dims"] == [16, 16] and conf["train"]["gamma"] == 0.98

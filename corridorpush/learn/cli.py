@@ -218,8 +218,10 @@ def run_train(args: argparse.Namespace) -> int:
                 f"{train.max_iterations}")
             return 0
         ranks = f" x {ctx.world_size} ranks ({ctx.backend})" if ctx is not None else ""
+        update = "CUDA-graph update" if runner.alg.graph_update and device.startswith("cuda") \
+            else "static-step update" if runner.alg.graph_update else "eager update"
         say(f"training {task} ({env.num_envs} envs{ranks}, {device}, "
-            f"{train.constraint_method}) for {remaining} iterations into {run_dir}")
+            f"{train.constraint_method}, {update}) for {remaining} iterations into {run_dir}")
         limit = None
         if args.time_limit_s is not None:  # what is left after the start-up
             limit = max(args.time_limit_s - (time.perf_counter() - t_start), 1e-3)
