@@ -39,9 +39,10 @@
 #                     lines that synchronise; PROFILE_TRAIN=graph also times train.graph_update
 #   GRAPH_GATE=1      new runs get train.graph_update=true where the CUDA test of it passes here
 #                     and the graphed update took under 0.8 (or GRAPH_GATE=0.7 ...) of the eager
-#                     one's time, else false (without the gate: the default, on for CUDA): timed by PROFILE_TRAIN=graph where given, else by
-#                     bench/update_bench.py at $ENVS envs (the update alone, torch only, about
-#                     20 s), whose replay check at the training's size must pass too
+#                     one's time, else false (without the gate: the default, on for CUDA); timed
+#                     by PROFILE_TRAIN=graph where given, else by bench/update_bench.py at $ENVS
+#                     envs (the update alone, torch only, about 20 s), whose replay check at the
+#                     training's size must pass too
 #   EVAL="full noc"   Table XI for these runs (216 trials per cell), PLAY=1 the missions (Full)
 #   PACK_CACHE=1      bring Warp's kernel cache back in parts (carry them as .warpcache_a, ... next time,
 #                     in staging calls that run bench/stage_carry.sh)

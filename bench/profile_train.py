@@ -66,7 +66,8 @@ def build(args):
         raise ValueError(f"--set {bad[0]!r}: keys start with sim. or train.")
     parser = argparse.ArgumentParser(allow_abbrev=False)
     add_train_parser(parser.add_subparsers(dest="command", required=True))
-    argv = ["train", "--task", "push", "--preset", args.preset, "--num-envs", str(args.envs)]
+    argv = ["train", "--task", "push", "--num-envs", str(args.envs)]
+    argv += ["--preset", args.preset] if args.preset else []   # else full, or the checkpoint's
     argv += ["--resume", args.checkpoint] if args.checkpoint else []
     argv += ["--config-from", args.config_from] if args.config_from else []
     argv += [a for kv in args.set for a in ("--set", kv)]
@@ -129,7 +130,8 @@ def main(argv=None) -> int:
     p.add_argument("--device", default="cuda:0")
     p.add_argument("--envs", type=int, default=4096)
     p.add_argument("--iterations", type=int, default=3)
-    p.add_argument("--preset", default="full")
+    p.add_argument("--preset", default=None,
+                   help="full, noc or noa (default: full, or the checkpoint's)")
     p.add_argument("--checkpoint", default=None,
                    help="policy or learner checkpoint to start from, with its saved configs (default: the "
                         "preset, fresh networks)")

@@ -266,7 +266,7 @@ class TrainConfig:
     eagerly, some 15 % slower than the eager update there; with several ranks it stays off, with
     a warning); ``false``: the eager update. On a GPU the eager update is host-bound: 0.182 s
     against 0.055 s graphed at 4 096 envs on an NVIDIA H200, the same steps to the bit (session
-    44, which trained Full with it from scratch: 0.29 s an iteration; docs/training.md)."""
+    44, which trained Full with it from scratch: 0.277 s an iteration; docs/training.md)."""
 
     def validate(self) -> "TrainConfig":
         check_int("train.num_steps_per_env", self.num_steps_per_env, 1, 10000)
