@@ -163,9 +163,9 @@ fast = ("error" not in g and g["skipped_updates"] == 0 and g["replay"] != "FAILE
         and g["graph_s"] < ratio * g["eager_s"])
 timing = g.get("error") or (f"update {g['graph_s']:.3f} s graphed, {g['eager_s']:.3f} s eager, "
                             f"replay check {g['replay']}")
-print(f"graph gate: test {'passed' if passed else 'NOT passed'}; {timing}; "
-      f"train.graph_update={'true' if passed and fast else 'false'}", file=sys.stderr)
-print(f"train.graph_update={'true' if passed and fast else 'false'}")   # the default would graph
+setting = f"train.graph_update={'true' if passed and fast else 'false'}"   # the default would graph
+print(f"graph gate: test {'passed' if passed else 'NOT passed'}; {timing}; {setting}", file=sys.stderr)
+print(setting)
 PY
   tail -n 3 /tmp/logs/graph_gate_test.log | tee -a "$SUM"
 fi

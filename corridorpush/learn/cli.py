@@ -119,15 +119,16 @@ def _configs(args):
     """(task, sim_cfg | None, train_cfg, toy_cfg | None, checkpoint path | None, whether that
     checkpoint is a policy-only file, preset name | None)."""
     ck_path, policy_only = None, False
-    config_from = getattr(args, "config_from", None)
+    config_from = args.config_from
     if config_from is not None and args.resume is not None:
         raise ValueError("--config-from and --resume exclude each other: --resume continues "
                          "(or warm-starts) from the checkpoint's config and weights, "
                          "--config-from takes its config alone and starts from scratch")
     if args.resume is not None or config_from is not None:
-        option = "--resume" if args.resume is not None else "--config-from"
-        path, ck, task, sim, train, toy, preset_name = _checkpoint_configs(
-            args.resume if args.resume is not None else config_from, args.task, option)
+        option, source = (("--resume", args.resume) if args.resume is not None
+                          else ("--config-from", config_from))
+        path, ck, task, sim, train, toy, preset_name = _checkpoint_configs(source, args.task,
+                                                                           option)
         if args.preset is not None and preset_name is not None and args.preset != preset_name:
             raise ValueError(f"--preset {args.preset} but the checkpoint {path} given to "
                              f"{option} is a {preset_name} run (its config holds the preset's "
@@ -204,7 +205,7 @@ def run_train(args: argparse.Namespace) -> int:
                       validate_actions=False)
             if ctx is not None:
                 distributed.sync_curriculum_share(env, ctx)
-        extra = {"task": task, "preset": preset_name if task == "push" else None,
+        extra = {"task": task, "preset": preset_name,      # None for the toy task
                  "toy": toy.to_dict() if toy is not None else None}
         runner = OnPolicyRunner(env, train, run_dir, sim_cfg=sim, extra_config=extra,
                                 log_interval=args.log_interval,
