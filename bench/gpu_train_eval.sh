@@ -43,6 +43,10 @@
 #                     by PROFILE_TRAIN=graph where given, else by bench/update_bench.py at $ENVS
 #                     envs (the update alone, torch only, about 20 s), whose replay check at the
 #                     training's size must pass too
+#   COLLECT_GATE=1    new runs get train.graph_collect=true (the learner's side of each rollout
+#                     step as two CUDA graphs) where its CUDA test passes here and
+#                     bench/graph_train_check.py (toy task, torch only, about 1 minute) trains
+#                     alike with it and collects faster, else false (the default, eager)
 #   EVAL="full noc"   Table XI for these runs (216 trials per cell), PLAY=1 the missions (Full)
 #   PACK_CACHE=1      bring Warp's kernel cache back in parts (carry them as .warpcache_a, ... next time,
 #                     in staging calls that run bench/stage_carry.sh)
@@ -168,6 +172,42 @@ print(f"graph gate: test {'passed' if passed else 'NOT passed'}; {timing}; {sett
 print(setting)
 PY
   tail -n 3 /tmp/logs/graph_gate_test.log | tee -a "$SUM"
+fi
+if [ -n "${COLLECT_GATE:-}" ]; then
+  # train.graph_collect=true for the new runs of this command only where its CUDA test passes here
+  # and bench/graph_train_check.py (the toy task, torch only) trains with it (and the graphed
+  # update) as the eager run does, within the eager runs' own spread, and collects faster
+  timeout 240 python3 -m pytest -q -p no:cacheprovider tests/test_gpu.py -k graph_collect \
+      > /tmp/logs/collect_gate_test.log 2>&1
+  rm -rf /tmp/bench/graph_train_check                 # never an earlier command's
+  timeout $(( $(left) < 150 ? $(left) : 150 )) python3 bench/graph_train_check.py --device $DEV \
+      --envs $ENVS --iterations 20 --resume-iterations 10 --out /tmp/bench/graph_train_check \
+      > /tmp/logs/graph_train_check.log 2>&1
+  echo "graph_train_check exit $? ($(elapsed) s)" | tee -a "$SUM"
+  grep -a "^|\|same training\|control" /tmp/logs/graph_train_check.log | tee -a "$SUM"
+  python3 - /tmp/logs/collect_gate_test.log /tmp/bench/graph_train_check/graph_train_check.json \
+      >> /tmp/train_sets 2>> "$SUM" <<'PY'
+import json, re, sys
+log = open(sys.argv[1]).read()
+passed = re.search(r"\b1 passed\b", log) is not None and " failed" not in log
+worst = lambda c: max([c["max_rel_param_diff"], *c["max_rel_record_diff"].values()])  # noqa: E731
+try:
+    res = json.load(open(sys.argv[2]))
+    m, check, control = res["modes"], res["check"], res["control"]
+    same = check["passed"] or worst(check) <= 10 * worst(control)
+    e, g = m["eager"]["collection_s"], m["graph"]["collection_s"]
+    timing = (f"toy collection {g * 1e3:.1f} ms graphed, {e * 1e3:.1f} ms eager; training "
+              f"{'alike' if same else 'NOT alike'} ({worst(check):.1e} apart, eager runs "
+              f"{worst(control):.1e})")
+    fast = same and g < e and m["graph"]["graph_captured"]
+except (OSError, ValueError, KeyError) as err:
+    timing, fast = f"no graph_train_check: {err}", False
+setting = f"train.graph_collect={'true' if passed and fast else 'false'}"
+print(f"collect gate: test {'passed' if passed else 'NOT passed'}; {timing}; {setting}",
+      file=sys.stderr)
+print(setting)
+PY
+  tail -n 3 /tmp/logs/collect_gate_test.log | tee -a "$SUM"
 fi
 if [ -n "${BENCH:-}${VARIANTS:-}${PROFILE:-}${PROFILE_TRAIN:-}" ]; then
   echo "warp kernel cache: $n_cached modules before the benchmarks, $(find "$WARP_CACHE_PATH" -name "*.cubin" 2>/dev/null | wc -l)" \

@@ -267,6 +267,14 @@ class TrainConfig:
     a warning); ``false``: the eager update. On a GPU the eager update is host-bound: 0.182 s
     against 0.055 s graphed at 4 096 envs on an NVIDIA H200, the same steps to the bit (session
     44, which trained Full with it from scratch: 0.277 s an iteration; docs/training.md)."""
+    graph_collect: bool = False
+    """Run the learner's side of each rollout step (sampling, critics, storage writes, CaT,
+    statistics, normalisers) from static buffers as two captured CUDA graphs instead of some
+    hundred kernel launches from Python (``corridorpush.learn.collect``); the env's step stays
+    its own (the Sim's is a Warp graph). On a CPU the same bodies run eagerly and agree with the
+    eager rollout to the bit; with several ranks it stays off, with a warning. Off by default
+    until it has run on a GPU: the eager rollout's learner part is about 44 ms a 24-step
+    rollout at 4 096 envs on an H200 (session 43), a sixth of a graphed-update iteration."""
 
     def validate(self) -> "TrainConfig":
         check_int("train.num_steps_per_env", self.num_steps_per_env, 1, 10000)

@@ -139,7 +139,8 @@ def test_update_bench_cpu(tmp_path, monkeypatch):
 
 def test_graph_train_check_cpu(tmp_path, monkeypatch):
     """bench/graph_train_check.py on CPU (toy task, 8 envs, 2 + 1 iterations through a
-    checkpoint): the two runs' records agree, and a run of another seed fails the check."""
+    checkpoint): the two runs' records agree, as does the eager control run, and a run of another
+    seed fails the check."""
     spec = importlib.util.spec_from_file_location("graph_train_check",
                                                   ROOT / "bench" / "graph_train_check.py")
     mod = importlib.util.module_from_spec(spec)
@@ -148,6 +149,8 @@ def test_graph_train_check_cpu(tmp_path, monkeypatch):
                      "--resume-iterations", "1", "--out", str(tmp_path)]) == 0
     r = json.loads((tmp_path / "graph_train_check.json").read_text())
     assert r["check"]["passed"] and r["check"]["max_rel_param_diff"] == 0.0
+    assert r["control"]["passed"] and r["control"]["max_rel_param_diff"] == 0.0
+    assert sorted(r["modes"]) == ["eager", "eager_again", "graph"]
     for m in r["modes"].values():
         assert len(m["history"]) == 3 and m["update_s"] > 0 and m["skipped_updates"] == 0
     cpu = mod.torch.device("cpu")

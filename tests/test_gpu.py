@@ -133,3 +133,52 @@ def test_graph_update_replays_the_eager_update():
     for p, q in zip(eager.params, graph.params):
         torch.testing.assert_close(p, q, rtol=1e-4, atol=1e-6)
     torch.backends.cuda.matmul.allow_tf32 = True
+
+
+def _cuda_runner(env, graph_collect: bool, run_dir=None, sim_cfg=None, **kw):
+    from corridorpush.config import TrainConfig
+    from corridorpush.learn.runner import OnPolicyRunner
+    cfg = TrainConfig(actor_hidden_dims=(64, 32), critic_hidden_dims=(64, 32),
+                      num_steps_per_env=8, num_mini_batches=2, seed=0, tf32=False,
+                      graph_update=False, graph_collect=graph_collect, save_interval=10 ** 6,
+                      **kw)
+    return OnPolicyRunner(env, cfg, run_dir, sim_cfg=sim_cfg, verbose=False, tensorboard=False)
+
+
+def test_graph_collect_replays_the_eager_rollout(tmp_path):
+    """train.graph_collect on CUDA: the learner's side of each rollout step replayed as two
+    captured CUDA graphs takes the eager rollout's steps on the toy task (records and weights
+    after 3 iterations, a checkpoint, and 2 more in a new runner that captures anew), and runs
+    beside the Sim's own Warp graph (4 envs, 2 iterations, the same weights within float
+    round-off)."""
+    from corridorpush.learn.toy import TOY_CAT_P_MAX, PointMassCorridor, ToyConfig
+    runs = {}
+    for gc in (False, True):
+        d = tmp_path / f"toy{gc}"
+        env = lambda: PointMassCorridor(ToyConfig(), num_envs=64, device="cuda:0", seed=1)  # noqa
+        r = _cuda_runner(env(), gc, d, cat_p_max=TOY_CAT_P_MAX)
+        hist = r.learn(3)
+        r = _cuda_runner(env(), gc, d, cat_p_max=TOY_CAT_P_MAX)
+        r.load(d / "model_latest.pt")
+        hist += r.learn(2)
+        runs[gc] = (r, hist)
+    (eager, he), (static, hs) = runs[False], runs[True]
+    assert static.static.graphed
+    for a, b in zip(he, hs, strict=True):
+        for key in ("mean_step_reward", "surrogate", "value_function", "approx_kl"):
+            assert a[key] == pytest.approx(b[key], rel=1e-4, abs=1e-6), key
+    for p, q in zip(eager.alg.params, static.alg.params):
+        torch.testing.assert_close(p, q, rtol=1e-4, atol=1e-6)
+    sims = {}
+    for gc in (False, True):
+        cfg = _cfg()
+        sim = cp.Sim(cfg, num_envs=4, device="cuda:0", seed=0)
+        r = _cuda_runner(sim, gc, sim_cfg=cfg)
+        sims[gc] = (r, r.learn(2))
+    (eager, he), (static, hs) = sims[False], sims[True]
+    assert static.static.graphed and static.env._graph is not None
+    for a, b in zip(he, hs, strict=True):
+        assert a["mean_step_reward"] == pytest.approx(b["mean_step_reward"], rel=1e-3)
+    for p, q in zip(eager.alg.params, static.alg.params):
+        torch.testing.assert_close(p, q, rtol=1e-3, atol=1e-5)
+    assert torch.isfinite(static.env.state.base_pos).all()

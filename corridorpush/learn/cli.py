@@ -221,6 +221,9 @@ def run_train(args: argparse.Namespace) -> int:
         ranks = f" x {ctx.world_size} ranks ({ctx.backend})" if ctx is not None else ""
         update = "CUDA-graph update" if runner.alg.graph_update and device.startswith("cuda") \
             else "static-step update" if runner.alg.graph_update else "eager update"
+        if runner.static is not None:
+            update += (", CUDA-graph rollout" if device.startswith("cuda")
+                       else ", static-step rollout")
         say(f"training {task} ({env.num_envs} envs{ranks}, {device}, "
             f"{train.constraint_method}, {update}) for {remaining} iterations into {run_dir}")
         limit = None

@@ -54,22 +54,51 @@ class RolloutStats:
         self.reset()
 
     def reset(self) -> None:
-        k = len(self.cost_names)
-        z = lambda n=(): torch.zeros(n, device=self.device)
-        # [finished return sum, finished length sum, finished count, reward sum, CaT delta sum]
-        self._scalars = z(5)
-        self._cost_sum, self._viol_count = z(k), z(k)
-        # one accumulator per key set (the env's keys are fixed, so one each in practice):
-        # names -> (E, 2) [weighted sum, weight] of info["episode"], (T,) sum of per-step means
-        # of info["terms"]; a whole dict enters with a few device ops, not a few per name
-        self._episode: dict[tuple[str, ...], torch.Tensor] = {}
-        self._terms: dict[tuple[str, ...], torch.Tensor] = {}
+        """Start an iteration's sums: zeroed in place once they exist, so that a captured
+        rollout step (``train.graph_collect``) keeps adding into the tensors it was captured
+        with; the accumulators of ``info`` key sets seen before stay (an env's keys are fixed)."""
+        if hasattr(self, "_scalars"):
+            with torch.inference_mode():   # the rollout made some of them in inference mode
+                for t in (self._scalars, self._cost_sum, self._viol_count,
+                          *self._episode.values(), *self._terms.values()):
+                    t.zero_()
+        else:
+            k = len(self.cost_names)
+            z = lambda n=(): torch.zeros(n, device=self.device)
+            # [finished return sum, finished length sum, finished count, reward sum, CaT delta]
+            self._scalars = z(5)
+            self._cost_sum, self._viol_count = z(k), z(k)
+            # one accumulator per key set (the env's keys are fixed, so one each in practice):
+            # names -> (E, 2) [weighted sum, weight] of info["episode"], (T,) sum of per-step
+            # means of info["terms"]; a whole dict enters with a few device ops, not a few a name
+            self._episode: dict[tuple[str, ...], torch.Tensor] = {}
+            self._terms: dict[tuple[str, ...], torch.Tensor] = {}
         self._level_src = None   # the env's level tensor (a view that the env keeps current)
         self.steps = 0
         self.samples = 0
 
     def record(self, reward, cost, done, info: dict, delta) -> None:
         """One env step; every tensor has leading dimension N. Device ops only."""
+        self.accumulate(reward, cost, done, delta, *self.pack(info))
+        self.count(info, reward.shape[0])
+
+    def pack(self, info: dict, out: tuple | None = None) -> tuple:
+        """``info`` -> (episode names, (E,) their values or None, (N,) fall or None, term names,
+        (T, N) the terms or None): one stack a dict, into the tensors of ``out`` (an earlier
+        ``pack``'s result, the static inputs of a captured step) where given."""
+        episode, terms = info.get("episode") or {}, info.get("terms") or {}
+        fall = info.get("fall")
+        ep = self._stack(episode.values(), (), out and out[1]) if episode else None
+        tm = (self._stack(terms.values(), None, out and out[4]).reshape(len(terms), -1)
+              if terms else None)
+        if out is not None and fall is not None:
+            fall = out[2].copy_(fall)
+        return tuple(episode), ep, fall, tuple(terms), tm
+
+    def accumulate(self, reward, cost, done, delta, ep_names, ep, fall, term_names,
+                   terms) -> None:
+        """The device part of :meth:`record` (what a captured step replays), on the packed
+        ``info`` of :meth:`pack`."""
         done_f = done.to(torch.float32)
         n_done = done_f.sum()
         self.ep_return += reward
@@ -81,37 +110,39 @@ class RolloutStats:
         self.ep_length *= 1.0 - done_f
         self._cost_sum += cost.sum(0)
         self._viol_count += (cost > self.thresholds).to(torch.float32).sum(0)
-        episode = dict(info.get("episode") or {})
-        fall = info.get("fall")
         if fall is not None:   # share of the finished episodes that ended in a fall
-            episode["fall"] = (fall.to(torch.float32) * done_f).sum() / n_done.clamp(min=1.0)
-        if episode:            # (E,) episode means of the envs that ended at this step
-            v = self._stack(episode.values(), ())
-            acc = self._episode.get(tuple(episode))
+            f = ((fall.to(torch.float32) * done_f).sum() / n_done.clamp(min=1.0)).reshape(1)
+            ep_names, ep = ep_names + ("fall",), f if ep is None else torch.cat([ep, f])
+        if ep is not None:     # (E,) episode means of the envs that ended at this step
+            acc = self._episode.get(ep_names)
             if acc is None:
-                acc = self._episode[tuple(episode)] = torch.zeros(len(v), 2, device=self.device)
-            acc += torch.stack([torch.where(n_done > 0, v * n_done, 0.0),
-                                n_done.expand_as(v)], 1)
+                acc = self._episode[ep_names] = torch.zeros(len(ep), 2, device=self.device)
+            acc += torch.stack([torch.where(n_done > 0, ep * n_done, 0.0),
+                                n_done.expand_as(ep)], 1)
+        if terms is not None:  # (T, N) per-env terms -> (T,) means over the envs
+            acc = self._terms.get(term_names)
+            if acc is None:
+                acc = self._terms[term_names] = torch.zeros(len(terms), device=self.device)
+            acc.add_(terms.mean(1))
+
+    def count(self, info: dict, n: int) -> None:
+        """The host part of :meth:`record`: step and sample counts, the level's source."""
         if info.get("curriculum_level") is not None:   # read at read(): the last step's level
             self._level_src = info["curriculum_level"]
-        terms = info.get("terms") or {}
-        if terms:              # (T, N) per-env terms -> (T,) means over the envs
-            m = self._stack(terms.values(), None).reshape(len(terms), -1).mean(1)
-            acc = self._terms.get(tuple(terms))
-            self._terms[tuple(terms)] = m if acc is None else acc.add_(m)
         self.steps += 1
-        self.samples += reward.shape[0]
+        self.samples += int(n)
 
-    def _stack(self, values, shape) -> torch.Tensor:
+    def _stack(self, values, shape, out=None) -> torch.Tensor:
         """float32 device tensors (or numbers) of one shape -> one stacked tensor: a single
-        device op when they already are (the Sim's views); ``shape=()`` checks scalars."""
+        device op when they already are (the Sim's views); ``shape=()`` checks scalars;
+        written into ``out`` where given."""
         vals = list(values)
         if not all(isinstance(v, torch.Tensor) and v.dtype == torch.float32
                    and v.device == self.device for v in vals):
             vals = [torch.as_tensor(v, dtype=torch.float32, device=self.device) for v in vals]
         if shape is not None:
             vals = [v if v.shape == shape else v.reshape(shape) for v in vals]
-        return torch.stack(vals)
+        return torch.stack(vals) if out is None else torch.stack(vals, out=out)
 
     def read(self, dist=None) -> dict:
         """Host dict of this iteration's statistics (one device->host transfer). ``dist`` (a

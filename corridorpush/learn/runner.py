@@ -43,6 +43,7 @@ from ..config import SimConfig, TrainConfig, save_configs
 from ..env import Observation
 from . import checkpoint as ckpt_io
 from .checkpoint import load_policy  # noqa: F401  (re-exported for evaluation / export)
+from .collect import StaticRollout
 from .distributed import rank_seed, shared_env_state
 from .logger import RolloutStats, TrainLogger
 from .modules import (ActorCritic, CostCritic, EmpiricalNormalization, InferencePolicy,
@@ -114,6 +115,11 @@ class OnPolicyRunner:
         self.alg.init_storage(self.num_envs, self.dims["num_actor_obs"],
                               self.dims["num_critic_obs"], self.dims["num_actions"])
         self.stats = RolloutStats(self.num_envs, self.cost_names, self.thresholds, self.device)
+        if c.graph_collect and dist is not None:
+            warnings.warn("train.graph_collect is not supported with several ranks: the "
+                          "rollout runs eagerly")
+        self.static = StaticRollout(self) if c.graph_collect and dist is None else None
+        """The static rollout (``train.graph_collect``), or None: the eager one."""
         main = dist is None or dist.is_main
         self.run_dir = Path(run_dir) if run_dir is not None and main else None
         self.extra_config = dict(extra_config or {})
@@ -147,6 +153,14 @@ class OnPolicyRunner:
 
     def _observe(self, obs: Observation, update: bool = True):
         """Normalise (and first update the normalisers with) a fresh env observation."""
+        self._check_obs(obs)
+        a, c = obs.actor, obs.critic
+        if update and self.cfg.empirical_normalization:
+            update_normalizers([(self.actor_normalizer, a), (self.critic_normalizer, c)],
+                               self.dist)
+        return self.actor_normalizer(a), self.critic_normalizer(c)
+
+    def _check_obs(self, obs: Observation) -> None:
         a, c = obs.actor, obs.critic
         if a.shape != (self.num_envs, self.dims["num_actor_obs"]) or \
                 c.shape != (self.num_envs, self.dims["num_critic_obs"]):
@@ -154,10 +168,6 @@ class OnPolicyRunner:
                              f"{tuple(c.shape)}; expected ({self.num_envs}, "
                              f"{self.dims['num_actor_obs']}) and ({self.num_envs}, "
                              f"{self.dims['num_critic_obs']}) from env.num_*_obs")
-        if update and self.cfg.empirical_normalization:
-            update_normalizers([(self.actor_normalizer, a), (self.critic_normalizer, c)],
-                               self.dist)
-        return self.actor_normalizer(a), self.critic_normalizer(c)
 
     def _check_step(self, out) -> None:
         n, k = self.num_envs, len(self.cost_names)
@@ -199,18 +209,8 @@ class OnPolicyRunner:
             t0 = time.perf_counter()
             self.stats.reset()
             with torch.inference_mode():
-                actor_obs, critic_obs = self._obs
-                for _ in range(self.cfg.num_steps_per_env):
-                    actions = self.alg.act(actor_obs, critic_obs)
-                    out = self.env.step(actions)
-                    if self.stats.steps == 0:
-                        self._check_step(out)
-                    delta = self.alg.process_env_step(out.reward, out.cost, out.done,
-                                                      out.time_out)
-                    self.stats.record(out.reward, out.cost, out.done, out.info, delta)
-                    actor_obs, critic_obs = self._observe(out.obs)
-                self.alg.compute_returns(critic_obs)
-            self._obs = (actor_obs, critic_obs)
+                rollout = self._rollout_eager if self.static is None else self.static.rollout
+                self._obs = rollout(*self._obs)
             self._sync()
             t1 = time.perf_counter()
             losses = self.alg.update(self.iteration)
@@ -226,6 +226,20 @@ class OnPolicyRunner:
         if self.run_dir is not None and len(self.history) > first:
             self.save()
         return self.history[first:]
+
+    def _rollout_eager(self, actor_obs: torch.Tensor, critic_obs: torch.Tensor):
+        """One rollout from the normalised observation, each operator launched from Python;
+        returns the last normalised observation (``train.graph_collect``: the static one)."""
+        for _ in range(self.cfg.num_steps_per_env):
+            actions = self.alg.act(actor_obs, critic_obs)
+            out = self.env.step(actions)
+            if self.stats.steps == 0:
+                self._check_step(out)
+            delta = self.alg.process_env_step(out.reward, out.cost, out.done, out.time_out)
+            self.stats.record(out.reward, out.cost, out.done, out.info, delta)
+            actor_obs, critic_obs = self._observe(out.obs)
+        self.alg.compute_returns(critic_obs)
+        return actor_obs, critic_obs
 
     def _stop(self, mine: bool) -> bool:
         """Stop if any rank must stop (all ranks stop together)."""
@@ -395,6 +409,8 @@ class OnPolicyRunner:
                 self.env.load_state_dict(shared)
             self._obs = None
             self._seed(rank_seed(self.cfg.seed, self.rank, self.iteration))
+        if self.static is not None:
+            self.static.reset()          # its graphs read the tensors the load replaced
         self._resumed_at = self.iteration
         return ck
 

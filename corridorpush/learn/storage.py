@@ -168,14 +168,27 @@ class RolloutStorage:
             raise RuntimeError(f"RolloutStorage overflow: already holds {self.num_steps} steps; "
                                "call clear() after each update")
         i = self.step
-        for buf, x in ((self.actor_obs, actor_obs), (self.critic_obs, critic_obs),
-                       (self.actions, actions), (self.log_probs, log_prob), (self.mu, mu),
-                       (self.sigma, sigma), (self.values, values),
-                       (self.cost_values, cost_values), (self.rewards, rewards),
-                       (self.costs, costs), (self.dones, dones), (self.time_outs, time_outs),
-                       (self.survive, survive)):
+        for buf, x in self._pairs(actor_obs, critic_obs, actions, log_prob, mu, sigma, values,
+                                  cost_values, rewards, costs, dones, time_outs, survive):
             buf[i].copy_(x)
         self.step += 1
+
+    def write(self, idx: torch.Tensor, actor_obs, critic_obs, actions, log_prob, mu, sigma,
+              values, cost_values, rewards, costs, dones, time_outs, survive) -> None:
+        """:meth:`add` at the step held by ``idx`` ((1,) long, on the device), device ops only:
+        what a captured rollout step replays (``train.graph_collect``). The caller advances
+        ``idx`` and ``step``."""
+        for buf, x in self._pairs(actor_obs, critic_obs, actions, log_prob, mu, sigma, values,
+                                  cost_values, rewards, costs, dones, time_outs, survive):
+            buf.index_copy_(0, idx, x.to(buf.dtype).unsqueeze(0))
+
+    def _pairs(self, actor_obs, critic_obs, actions, log_prob, mu, sigma, values, cost_values,
+               rewards, costs, dones, time_outs, survive) -> tuple:
+        return ((self.actor_obs, actor_obs), (self.critic_obs, critic_obs),
+                (self.actions, actions), (self.log_probs, log_prob), (self.mu, mu),
+                (self.sigma, sigma), (self.values, values), (self.cost_values, cost_values),
+                (self.rewards, rewards), (self.costs, costs), (self.dones, dones),
+                (self.time_outs, time_outs), (self.survive, survive))
 
     def clear(self) -> None:
         self.step = 0
