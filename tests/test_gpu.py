@@ -135,35 +135,38 @@ def test_graph_update_replays_the_eager_update():
     torch.backends.cuda.matmul.allow_tf32 = True
 
 
-def _cuda_runner(env, graph_collect: bool, run_dir=None, sim_cfg=None, **kw):
+def _cuda_runner(env, graph_collect: bool, run_dir=None, sim_cfg=None, graph_update=False,
+                 **kw):
     from corridorpush.config import TrainConfig
     from corridorpush.learn.runner import OnPolicyRunner
     cfg = TrainConfig(actor_hidden_dims=(64, 32), critic_hidden_dims=(64, 32),
                       num_steps_per_env=8, num_mini_batches=2, seed=0, tf32=False,
-                      graph_update=False, graph_collect=graph_collect, save_interval=10 ** 6,
-                      **kw)
+                      graph_update=graph_update, graph_collect=graph_collect,
+                      save_interval=10 ** 6, **kw)
     return OnPolicyRunner(env, cfg, run_dir, sim_cfg=sim_cfg, verbose=False, tensorboard=False)
 
 
 def test_graph_collect_replays_the_eager_rollout(tmp_path):
     """train.graph_collect on CUDA: the learner's side of each rollout step replayed as two
-    captured CUDA graphs takes the eager rollout's steps on the toy task (records and weights
-    after 3 iterations, a checkpoint, and 2 more in a new runner that captures anew), and runs
-    beside the Sim's own Warp graph (4 envs, 2 iterations, the same rewards and weights within
-    1 %)."""
+    captured CUDA graphs, with the update graphed too, takes the eager training's steps on the
+    toy task (records and weights after 3 iterations, a checkpoint, and 2 more in a new runner
+    that captures anew), and runs beside the Sim's own Warp graph (4 envs, 2 iterations, the
+    same rewards and weights within 1 %)."""
     from corridorpush.learn.toy import TOY_CAT_P_MAX, PointMassCorridor, ToyConfig
     runs = {}
     for gc in (False, True):
         d = tmp_path / f"toy{gc}"
         env = lambda: PointMassCorridor(ToyConfig(), num_envs=64, device="cuda:0", seed=1)  # noqa
-        r = _cuda_runner(env(), gc, d, cat_p_max=TOY_CAT_P_MAX)
+        # the graphed run graphs the update too: its capture, outside inference mode, follows
+        # the rollout's, inside it (collect._prime_generator)
+        r = _cuda_runner(env(), gc, d, graph_update=gc, cat_p_max=TOY_CAT_P_MAX)
         hist = r.learn(3)
-        r = _cuda_runner(env(), gc, d, cat_p_max=TOY_CAT_P_MAX)
+        r = _cuda_runner(env(), gc, d, graph_update=gc, cat_p_max=TOY_CAT_P_MAX)
         r.load(d / "model_latest.pt")
         hist += r.learn(2)
         runs[gc] = (r, hist)
     (eager, he), (static, hs) = runs[False], runs[True]
-    assert static.static.graphed
+    assert static.static.graphed and static.alg.graph_captured
     for a, b in zip(he, hs, strict=True):
         for key in ("mean_step_reward", "surrogate", "value_function", "approx_kl"):
             assert a[key] == pytest.approx(b[key], rel=1e-4, abs=1e-6), key

@@ -154,6 +154,7 @@ class StaticRollout:
         if self.device.type != "cuda":
             body()
             return
+        _prime_generator(self.device)
         cur = torch.cuda.current_stream(self.device)
         side = torch.cuda.Stream(self.device)
         side.wait_stream(cur)
@@ -164,3 +165,22 @@ class StaticRollout:
         with torch.cuda.graph(graph):    # recorded, not run: the warm-up did this step
             body()
         self._graphs[name] = graph
+
+
+_PRIMED: set[torch.device] = set()
+
+
+def _prime_generator(device: torch.device) -> None:
+    """Capture a one-operator graph outside inference mode before the rollout's first capture
+    (which is inside it): some torch versions make the CUDA generator's graph state (its seed
+    and offset tensors) at a device's first capture, as inference tensors when that capture is
+    in inference mode, and a later capture or replay outside it (the update's) then fails with
+    "Inplace update to inference tensor outside InferenceMode" (pytorch issue 166792)."""
+    if device in _PRIMED:
+        return
+    with torch.inference_mode(False):
+        x = torch.zeros(1, device=device)
+        graph = torch.cuda.CUDAGraph()
+        with torch.cuda.graph(graph):
+            x.add_(1.0)
+    _PRIMED.add(device)
