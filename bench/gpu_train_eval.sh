@@ -36,7 +36,8 @@
 #                     (SNAPSHOTS=4 brings back about 36 MB; with the learners, SNAPSHOTS=2 60 MB)
 #   PROFILE_TRAIN=1   bench/profile_train.py at $ENVS envs: env steps alone against the training's
 #                     collection and update (the run's SETS, picked variant and RESUME_FROM), the
-#                     lines that synchronise; PROFILE_TRAIN=graph also times train.graph_update
+#                     lines that synchronise; PROFILE_TRAIN=graph also times train.graph_update,
+#                     then train.graph_collect beside it
 #   GRAPH_GATE=1      new runs get train.graph_update=true where the CUDA test of it passes here
 #                     and the graphed update took under 0.8 (or GRAPH_GATE=0.7 ...) of the eager
 #                     one's time, else false (without the gate: the default, on for CUDA); timed
@@ -117,7 +118,7 @@ if [ -n "${PROFILE_TRAIN:-}" ]; then
   pt=(); for kv in ${SETS:-} $(cat /tmp/train_sets 2>/dev/null); do pt+=(--set "$kv"); done
   [ -n "${RESUME_FROM:-}" ] && pt+=(--checkpoint "$RESUME_FROM")
   [ -z "${RESUME_FROM:-}" ] && [ -n "${CONFIG_FROM:-}" ] && pt+=(--config-from "$CONFIG_FROM")
-  [ "$PROFILE_TRAIN" = graph ] && pt+=(--graph-update)
+  [ "$PROFILE_TRAIN" = graph ] && pt+=(--graph-update --graph-collect)
   pp=(${PRESET:-full})   # the first run's preset where several train (session 41: "full full" failed)
   rm -f /tmp/bench/profile_train/profile_train.json   # GRAPH_GATE must not read an earlier command's
   timeout $(( $(left) < 240 ? $(left) : 240 )) python3 bench/profile_train.py --device $DEV --envs $ENVS --preset "${pp[0]}" \

@@ -23,7 +23,10 @@ run:
 * under ``torch.cuda.set_sync_debug_mode`` (one more iteration, CUDA): the Python lines whose
   torch operators synchronised, with counts;
 * with ``--graph-update``: as many iterations again with ``train.graph_update`` on (each
-  minibatch step of the update replayed as a captured CUDA graph), side by side.
+  minibatch step of the update replayed as a captured CUDA graph), side by side;
+* with ``--graph-collect``: as many again with the static rollout of ``train.graph_collect``
+  (the learner's side of each rollout step as two CUDA graphs; the update as the rows before
+  it had it), side by side.
 
 Writes ``profile_train.json`` and ``profile_train.md`` under ``--out``. Runs on a CPU too (no
 CUDA rows then).
@@ -143,6 +146,9 @@ def main(argv=None) -> int:
     p.add_argument("--graph-update", action="store_true",
                    help="after the eager iterations, time as many with train.graph_update on "
                         "(each minibatch step replayed as a CUDA graph), side by side")
+    p.add_argument("--graph-collect", action="store_true",
+                   help="then time as many with train.graph_collect on (the learner's side of "
+                        "each rollout step as two CUDA graphs), side by side")
     p.add_argument("--out", default=None)
     args = p.parse_args(argv)
     if args.envs < 1 or args.iterations < 1:
@@ -179,8 +185,23 @@ def main(argv=None) -> int:
                        "skipped_updates": sum(r["skipped_updates"] for r in g_recs)}
         except Exception as e:   # a capture that fails is a result too
             graphed = {"error": f"{type(e).__name__}: {e}"[:400]}
-        runner.alg.graph_update = was
+        if not args.graph_collect:
+            runner.alg.graph_update = was    # else the collect rows keep the graphed update
     prof["graph_update"] = graphed
+    collected = None
+    if args.graph_collect:
+        from corridorpush.learn.collect import StaticRollout
+        runner.static = StaticRollout(runner)
+        try:
+            runner.learn(1)                # captures the rollout's two bodies
+            c_recs = runner.learn(args.iterations)
+            collected = {"collection_s": med(sorted(r["collection_time"] for r in c_recs)),
+                         "learn_s": med(sorted(r["learn_time"] for r in c_recs)),
+                         "graph_update": runner.alg.graph_update,
+                         "graphed": runner.static.graphed}
+        except Exception as e:   # a capture that fails is a result too
+            collected = {"error": f"{type(e).__name__}: {e}"[:400]}
+    prof["graph_collect"] = collected
     n = args.envs
     res = {"device": torch.cuda.get_device_name(runner.device) if runner.device.type == "cuda"
            else "cpu", "envs": n, "steps_per_iteration": n_steps,
@@ -215,6 +236,13 @@ def main(argv=None) -> int:
                   [f"* update {graphed['learn_s']:.3f} s an iteration (eager {med(learn):.3f} s), "
                    f"collection {graphed['collection_s']:.3f} s; "
                    f"{graphed['skipped_updates']} minibatch steps skipped"])
+    if collected is not None:
+        lines += ["", "With `train.graph_collect` (same run, after the rows above):", ""]
+        lines += ([f"* error: {collected['error']}"] if "error" in collected else
+                  [f"* collection {collected['collection_s']:.3f} s an iteration (eager "
+                   f"{med(coll):.3f} s), update {collected['learn_s']:.3f} s "
+                   f"({'graphed' if collected['graph_update'] else 'eager'}); rollout captured "
+                   f"as CUDA graphs: {collected['graphed']}"])
     text = "\n".join(lines)
     print(text, flush=True)
     write_result_files(args.out, "profile_train", res, text)

@@ -85,8 +85,9 @@ def test_profile_step_cpu(tmp_path):
 
 def test_profile_train_cpu(tmp_path):
     """bench/profile_train.py on CPU at 2 envs, warm-started from the shipped policy: the env
-    steps alone, the collection and the update are timed and the profiled iteration's top
-    operators listed (no CUDA rows on a CPU); bad arguments are refused by name."""
+    steps alone, the collection and the update are timed, then with the graphed update and the
+    static rollout, and the profiled iteration's top operators listed (no CUDA rows on a CPU);
+    bad arguments are refused by name."""
     spec = importlib.util.spec_from_file_location("profile_train",
                                                   ROOT / "bench" / "profile_train.py")
     mod = importlib.util.module_from_spec(spec)
@@ -94,7 +95,7 @@ def test_profile_train_cpu(tmp_path):
     assert mod.main(["--device", "cpu", "--envs", "2", "--iterations", "1",
                      "--checkpoint", str(ROOT / "corridorpush" / "policies" / "full.pt"),
                      "--set", "sim.corridor.curriculum=false", "--set", "train.num_steps_per_env=4",
-                     "--graph-update", "--out", str(tmp_path)]) == 0
+                     "--graph-update", "--graph-collect", "--out", str(tmp_path)]) == 0
     r = json.loads((tmp_path / "profile_train.json").read_text())
     assert r["device"] == "cpu" and r["envs"] == 2 and r["steps_per_iteration"] == 4
     assert r["steps_only_s"] > 0 and r["collection_s"] > 0 and r["learn_s"] > 0
@@ -102,8 +103,11 @@ def test_profile_train_cpu(tmp_path):
     assert r["sync_sites"] == []                   # CUDA only
     g = r["graph_update"]                          # on a CPU the static step runs eagerly
     assert "error" not in g and g["learn_s"] > 0 and g["skipped_updates"] == 0
+    c = r["graph_collect"]                         # the static rollout, eager bodies here
+    assert "error" not in c and c["collection_s"] > 0 and c["graph_update"] and not c["graphed"]
     md = (tmp_path / "profile_train.md").read_text()
     assert "| update |" in md and "With `train.graph_update`" in md
+    assert "With `train.graph_collect`" in md
     with pytest.raises(SystemExit, match="--envs 0"):
         mod.main(["--device", "cpu", "--envs", "0"])
     with pytest.raises(ValueError, match="keys start with sim. or train."):
