@@ -33,7 +33,7 @@ from types import SimpleNamespace
 
 import torch
 
-from .modules import update_normalizers
+from ..env import Observation
 
 
 class StaticRollout:
@@ -90,7 +90,7 @@ class StaticRollout:
                                                             device=self.device)
         self.s = SimpleNamespace(
             norm_a=actor_obs.clone(), norm_c=critic_obs.clone(), eps=z(n, u),
-            idx=z(1, dtype=torch.long), no_delta=z(n),
+            idx=z(1, dtype=torch.long),
             t=dict(actions=z(n, u), log_prob=z(n), mu=z(n, u), sigma=z(n, u), values=z(n),
                    cost_values=z(n, k)),
             env=None, packed=None, storage=r.alg.storage)
@@ -120,29 +120,22 @@ class StaticRollout:
 
     # ------------------------------------------------------------------ the two bodies
     def _act(self) -> None:
-        s, r = self.s, self.r
-        dist = r.policy.distribution(s.norm_a)
-        t = s.t
-        t["actions"].copy_(s.eps * dist.stddev + dist.mean)     # Normal.sample's arithmetic
-        t["log_prob"].copy_(dist.log_prob(t["actions"]).sum(-1))
-        t["mu"].copy_(dist.mean)
-        t["sigma"].copy_(dist.stddev)
-        t["values"].copy_(r.policy.evaluate(s.norm_c))
-        t["cost_values"].copy_(r.cost_critic(s.norm_c))
+        s, alg = self.s, self.r.alg
+        alg.act(s.norm_a, s.norm_c, s.eps)
+        for key, buf in s.t.items():
+            buf.copy_(alg._t[key])
+        # what process_env_step records: the static tensors, which every replay rewrites
+        alg._t = {**s.t, "actor_obs": s.norm_a, "critic_obs": s.norm_c}
 
     def _record(self) -> None:
-        s, r, alg = self.s, self.r, self.r.alg
+        s, r = self.s, self.r
         reward, cost, done, time_out, raw_a, raw_c = s.env
-        delta = alg.cat(cost) if alg.cat is not None else s.no_delta
-        alg.storage.write(s.idx, actor_obs=s.norm_a, critic_obs=s.norm_c, rewards=reward,
-                          costs=cost, dones=done, time_outs=time_out, survive=1.0 - delta,
-                          **s.t)
+        delta = r.alg.process_env_step(reward, cost, done, time_out, idx=s.idx)
         s.idx += 1
         r.stats.accumulate(reward, cost, done, delta, *s.packed)
-        if r.cfg.empirical_normalization:
-            update_normalizers([(r.actor_normalizer, raw_a), (r.critic_normalizer, raw_c)])
-        s.norm_a.copy_(r.actor_normalizer(raw_a))
-        s.norm_c.copy_(r.critic_normalizer(raw_c))
+        norm_a, norm_c = r._observe(Observation(raw_a, raw_c))
+        s.norm_a.copy_(norm_a)
+        s.norm_c.copy_(norm_c)
 
     def _run(self, name: str, body) -> None:
         """Replay ``name``'s graph; at its first call run ``body`` (eagerly on a CPU; on CUDA on

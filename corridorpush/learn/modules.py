@@ -82,11 +82,13 @@ class ActorCritic(nn.Module):
         # no argument validation: it syncs with the host, and a NaN must reach the NaN checks
         return Normal(mean, self.std.expand_as(mean), validate_args=False)
 
-    def act(self, actor_obs: torch.Tensor):
+    def act(self, actor_obs: torch.Tensor, eps: torch.Tensor | None = None):
         """Sample a ~ pi(.|o). Returns (actions, log_prob, mean, std): (B, U), (B,), (B, U),
-        (B, U); ``log_prob = sum_u log N(a_u; mu_u, sigma_u)``."""
+        (B, U); ``log_prob = sum_u log N(a_u; mu_u, sigma_u)``. ``eps`` (B, U): standard normal
+        noise drawn by the caller, ``a = mu + sigma eps`` (``Normal.sample``'s own arithmetic on
+        its own draw, so the two agree to the bit for the same generator state)."""
         dist = self.distribution(actor_obs)
-        actions = dist.sample()
+        actions = dist.sample() if eps is None else eps * dist.stddev + dist.mean
         return actions, dist.log_prob(actions).sum(-1), dist.mean, dist.stddev
 
     def act_inference(self, actor_obs: torch.Tensor) -> torch.Tensor:

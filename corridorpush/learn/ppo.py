@@ -203,24 +203,32 @@ class PPO:
         self._graph = None              # a captured step would read the old buffers
 
     # ------------------------------------------------------------------ rollout
-    def act(self, actor_obs: torch.Tensor, critic_obs: torch.Tensor) -> torch.Tensor:
-        """Sample actions (N, U) for normalised observations; remember what the step needs."""
-        actions, log_prob, mu, sigma = self.policy.act(actor_obs)
+    def act(self, actor_obs: torch.Tensor, critic_obs: torch.Tensor,
+            eps: torch.Tensor | None = None) -> torch.Tensor:
+        """Sample actions (N, U) for normalised observations (with the caller's standard normal
+        noise ``eps`` where given); remember what the step needs."""
+        actions, log_prob, mu, sigma = self.policy.act(actor_obs, eps)
         self._t = dict(actor_obs=actor_obs, critic_obs=critic_obs, actions=actions,
                        log_prob=log_prob, mu=mu, sigma=sigma,
                        values=self.policy.evaluate(critic_obs),
                        cost_values=self.cost_critic(critic_obs))
         return actions
 
-    def process_env_step(self, rewards, costs, dones, time_outs) -> torch.Tensor:
+    def process_env_step(self, rewards, costs, dones, time_outs,
+                         idx: torch.Tensor | None = None) -> torch.Tensor:
         """Record the transition of the last ``act``; returns the CaT termination probability
-        delta (N,) (zeros when CaT is off)."""
+        delta (N,) (zeros when CaT is off). ``idx`` ((1,) long, on the device): write it at that
+        step with device ops only (``RolloutStorage.write``, for a captured rollout step)."""
         if self.cat is not None:
             delta = self.cat(costs)
         else:
             delta = torch.zeros_like(rewards)
-        self.storage.add(**self._t, rewards=rewards, costs=costs, dones=dones,
-                         time_outs=time_outs, survive=1.0 - delta)
+        step = dict(**self._t, rewards=rewards, costs=costs, dones=dones, time_outs=time_outs,
+                    survive=1.0 - delta)
+        if idx is None:
+            self.storage.add(**step)
+        else:
+            self.storage.write(idx, **step)
         return delta
 
     def compute_returns(self, last_critic_obs: torch.Tensor) -> None:
