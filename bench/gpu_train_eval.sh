@@ -48,6 +48,10 @@
 #                     step as two CUDA graphs) where its CUDA test passes here and
 #                     bench/graph_train_check.py (toy task, torch only, about 1 minute) trains
 #                     alike with it and collects faster, else false (the default, eager)
+#   REPLAY_CHECK=1    bench/replay_check.py at $ENVS envs with the new runs' config (about a
+#                     minute): the graphed learner (update; update + collect) against eager ones
+#                     trained on a replay of its Sim's outputs; a mode that fails turns its graph
+#                     off for this command's new runs (REPLAY_ITERS=4 iterations a mode)
 #   EVAL="full noc"   Table XI for these runs (216 trials per cell), PLAY=1 the missions (Full)
 #   PACK_CACHE=1      bring Warp's kernel cache back in parts (carry them as .warpcache_a, ... next time,
 #                     in staging calls that run bench/stage_carry.sh)
@@ -209,6 +213,34 @@ print(f"collect gate: test {'passed' if passed else 'NOT passed'}; {timing}; {se
 print(setting)
 PY
   tail -n 3 /tmp/logs/collect_gate_test.log | tee -a "$SUM"
+fi
+if [ -n "${REPLAY_CHECK:-}" ]; then
+  # the graphed learner against an eager one trained on a replay of its Sim's outputs, at the
+  # training's size and config (bench/replay_check.py, about a minute): a mode that fails turns
+  # its graph off for the new runs of this command
+  rc=(); for kv in ${SETS:-}; do rc+=(--set "$kv"); done
+  src=${RESUME_FROM:-${CONFIG_FROM:-}}; [ -n "$src" ] && rc+=(--config-from "$src")
+  pp=(${PRESET:-full}); [ -z "$src" ] && rc+=(--preset "${pp[0]}")
+  rm -rf /tmp/bench/replay_check
+  timeout $(( $(left) < 240 ? $(left) : 240 )) python3 bench/replay_check.py --device $DEV \
+      --envs $ENVS --iterations ${REPLAY_ITERS:-4} --modes update collect \
+      --set sim.terrain.kind=\"$TERRAIN\" "${rc[@]}" --out /tmp/bench/replay_check \
+      > /tmp/logs/replay_check.log 2>&1
+  echo "replay_check exit $? ($(elapsed) s)" | tee -a "$SUM"
+  grep -a "^|\|^torch\|not sane" /tmp/logs/replay_check.log | tee -a "$SUM"
+  python3 - /tmp/bench/replay_check/replay_check.json >> /tmp/train_sets 2>> "$SUM" <<'PY'
+import json, sys
+try:
+    modes = json.load(open(sys.argv[1]))["modes"]
+except (OSError, ValueError, KeyError) as err:
+    print(f"replay check: no result ({err}); the graphs keep their settings", file=sys.stderr)
+    sys.exit(0)
+for mode, key in (("update", "train.graph_update"), ("collect", "train.graph_collect")):
+    if mode in modes and not modes[mode]["passed"]:
+        print(f"{key}=false")
+        print(f"replay check: {mode} FAILED; {key}=false for new runs", file=sys.stderr)
+PY
+  cp /tmp/bench/replay_check/replay_check.* /tmp/logs/ 2>/dev/null   # into results.tgz
 fi
 if [ -n "${BENCH:-}${VARIANTS:-}${PROFILE:-}${PROFILE_TRAIN:-}" ]; then
   echo "warp kernel cache: $n_cached modules before the benchmarks, $(find "$WARP_CACHE_PATH" -name "*.cubin" 2>/dev/null | wc -l)" \

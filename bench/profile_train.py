@@ -55,15 +55,13 @@ def _sync(device: torch.device) -> None:
         torch.cuda.synchronize(device)
 
 
-def build(args):
-    """(sim, runner) as ``corridorpush train`` builds them: its own argument parser and config
-    assembly (``learn.cli._configs``), so a ``--checkpoint`` brings its saved configs as a
-    resumed training does, then the preset's or the checkpoint's config with the ``--set``
-    overrides; no run folder, no TensorBoard."""
+def train_configs(args):
+    """(sim_cfg, train_cfg, checkpoint path | None) as ``corridorpush train`` assembles them:
+    its own argument parser and config assembly (``learn.cli._configs``), so a ``checkpoint``
+    (``--resume``) brings its saved configs as a resumed training does and ``config_from`` a
+    checkpoint's config alone, then the ``--set`` overrides. ``args`` needs ``envs``,
+    ``preset``, ``set`` and optionally ``checkpoint`` and ``config_from``."""
     from corridorpush.learn.cli import _configs, add_train_parser
-    from corridorpush.learn.runner import OnPolicyRunner
-    from corridorpush.sim import Sim
-
     bad = [s for s in args.set if not s.startswith(("sim.", "train."))]
     if bad:
         raise ValueError(f"--set {bad[0]!r}: keys start with sim. or train.")
@@ -71,10 +69,21 @@ def build(args):
     add_train_parser(parser.add_subparsers(dest="command", required=True))
     argv = ["train", "--task", "push", "--num-envs", str(args.envs)]
     argv += ["--preset", args.preset] if args.preset else []   # else full, or the checkpoint's
-    argv += ["--resume", args.checkpoint] if args.checkpoint else []
-    argv += ["--config-from", args.config_from] if args.config_from else []
+    checkpoint, config_from = getattr(args, "checkpoint", None), getattr(args, "config_from", None)
+    argv += ["--resume", checkpoint] if checkpoint else []
+    argv += ["--config-from", config_from] if config_from else []
     argv += [a for kv in args.set for a in ("--set", kv)]
     _, sim_cfg, train_cfg, _, ck_path, _, _ = _configs(parser.parse_args(argv))
+    return sim_cfg, train_cfg, ck_path
+
+
+def build(args):
+    """(sim, runner) as ``corridorpush train`` builds them (:func:`train_configs`); no run
+    folder, no TensorBoard."""
+    from corridorpush.learn.runner import OnPolicyRunner
+    from corridorpush.sim import Sim
+
+    sim_cfg, train_cfg, ck_path = train_configs(args)
     if not any(kv.startswith("train.graph_update=") for kv in args.set):
         train_cfg.graph_update = False     # the eager baseline; --graph-update times the graph
     sim = Sim(sim_cfg, num_envs=args.envs, device=args.device, seed=0, validate_actions=False)

@@ -166,6 +166,36 @@ def test_graph_train_check_cpu(tmp_path, monkeypatch):
         mod.main(["--device", "cpu", "--resume-iterations", "-1"])
 
 
+def test_replay_check_cpu(tmp_path, monkeypatch):
+    """bench/replay_check.py on CPU (4 envs, one iteration of 4 steps): the eager and the
+    graphed modes choose the first learner's actions to the bit; a replay handed out one step
+    late (a stale read) fails the check."""
+    spec = importlib.util.spec_from_file_location("replay_check",
+                                                  ROOT / "bench" / "replay_check.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    argv = ["--device", "cpu", "--envs", "4", "--iterations", "1", "--set",
+            "train.num_steps_per_env=4", "--set", "sim.terrain.kind=flat"]
+    assert mod.main(argv + ["--modes", "eager", "collect", "--out", str(tmp_path)]) == 0
+    r = json.loads((tmp_path / "replay_check.json").read_text())
+    assert r["sanity"]["sane"] and sorted(r["modes"]) == ["collect", "eager"]
+    for m in r["modes"].values():
+        assert m["passed"] and m["gap"] == m["control_gap"] == [0.0]
+        assert m["max_network_output_diff"] == 0.0
+    from corridorpush.learn import replay
+    step = replay.Replay.step
+
+    def late(self, actions):
+        step(self, actions)
+        return replay.clone(self._rec.outputs[max(len(self.actions) - 2, 0)])
+    monkeypatch.setattr(replay.Replay, "step", late)
+    assert mod.main(argv + ["--modes", "eager", "--out", str(tmp_path / "late")]) == 0
+    m = json.loads((tmp_path / "late" / "replay_check.json").read_text())["modes"]["eager"]
+    assert not m["passed"] and m["gap"][0] > 1e-3
+    with pytest.raises(SystemExit, match="--tol 0.0"):
+        mod.main(["--device", "cpu", "--tol", "0"])
+
+
 def test_protocol_probe_cpu(tmp_path):
     """bench/protocol_probe.py: one Table XI cell per protocol variant with the shipped policy
     (2 trials, 1 s episodes on CPU); bad input stops with the parameter named."""

@@ -150,8 +150,9 @@ def test_graph_collect_replays_the_eager_rollout(tmp_path):
     """train.graph_collect on CUDA: the learner's side of each rollout step replayed as two
     captured CUDA graphs, with the update graphed too, takes the eager training's steps on the
     toy task (records and weights after 3 iterations, a checkpoint, and 2 more in a new runner
-    that captures anew), and runs beside the Sim's own Warp graph (4 envs, 2 iterations, the
-    same rewards and weights within 1 %)."""
+    that captures anew), and runs beside the Sim's own Warp graph (4 envs, 2 iterations): an
+    eager learner trained on a replay of the Sim's outputs chooses its actions at every step and
+    ends with the same networks."""
     from corridorpush.learn.toy import TOY_CAT_P_MAX, PointMassCorridor, ToyConfig
     runs = {}
     for gc in (False, True):
@@ -172,18 +173,29 @@ def test_graph_collect_replays_the_eager_rollout(tmp_path):
             assert a[key] == pytest.approx(b[key], rel=1e-4, abs=1e-6), key
     for p, q in zip(eager.alg.params, static.alg.params):
         torch.testing.assert_close(p, q, rtol=1e-4, atol=1e-6)
-    sims = {}
-    for gc in (False, True):
-        cfg = _cfg()
-        sim = cp.Sim(cfg, num_envs=4, device="cuda:0", seed=0)
-        r = _cuda_runner(sim, gc, sim_cfg=cfg)
-        sims[gc] = (r, r.learn(2))
-    (eager, he), (static, hs) = sims[False], sims[True]
-    assert static.static.graphed and static.env._graph is not None
-    # the Sim's contact solve on CUDA need not repeat to the bit: a loose bound, which a graph
-    # that read stale memory (an old observation, a freed buffer) still breaks by far
-    for a, b in zip(he, hs, strict=True):
-        assert a["mean_step_reward"] == pytest.approx(b["mean_step_reward"], rel=1e-2)
-    for p, q in zip(eager.alg.params, static.alg.params):
-        torch.testing.assert_close(p, q, rtol=1e-2, atol=1e-4)
-    assert torch.isfinite(static.env.state.base_pos).all()
+    # the Sim: two runs of its contact solve on CUDA need not repeat to the bit, and Adam makes
+    # rounding-size differences on an input that is zero up to rounding steps of the learning
+    # rate's size (corridorpush/learn/replay.py); so an eager learner trains on a replay of
+    # what the graphed one's Sim gave and must choose its actions at every step
+    from corridorpush.learn.replay import replay_check
+    cfg = _cfg()
+    sim = cp.Sim(cfg, num_envs=4, device="cuda:0", seed=0)
+    res = replay_check(sim, lambda env, first: _cuda_runner(env, first, sim_cfg=cfg,
+                                                            graph_update=first), 2)
+    static, eager = res["first"], res["replayed"]
+    assert static.static.graphed and static.alg.graph_captured and sim._graph is not None
+    assert len(res["recorder"].actions) == len(eager.env.actions) == 16
+    assert max(res["control_gap"]) < 1e-6, res["control_gap"]   # eager repeats on CUDA
+    assert max(res["gap"]) < 1e-5, res["gap"]
+    for a, b in zip(res["history_replayed"], res["history_first"], strict=True):
+        for key in ("mean_step_reward", "surrogate", "value_function", "approx_kl"):
+            assert a[key] == pytest.approx(b[key], rel=1e-4, abs=1e-6), key
+    # the trained networks as functions, on the last rollout's observations (a weight on an
+    # input that is always zero changes no output)
+    obs_a, obs_c = static.alg.storage.actor_obs, static.alg.storage.critic_obs
+    with torch.inference_mode():
+        outs = [(r.policy.act_inference(obs_a), r.policy.evaluate(obs_c), r.cost_critic(obs_c))
+                for r in (static, eager)]
+    for a, b in zip(*outs, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
+    assert torch.isfinite(sim.state.base_pos).all()

@@ -10,6 +10,7 @@ import torch
 
 import corridorpush as cp
 from corridorpush.config import TrainConfig
+from corridorpush.learn.replay import replay_check
 from corridorpush.learn.runner import OnPolicyRunner
 from corridorpush.learn.toy import TOY_CAT_P_MAX, PointMassCorridor, ToyConfig
 
@@ -82,6 +83,36 @@ def test_static_rollout_is_the_eager_rollout_on_the_sim():
     for p, q in zip(eager.alg.params, static.alg.params, strict=True):
         assert torch.equal(p, q)
     assert torch.equal(eager.env.state.base_pos, static.env.state.base_pos)
+
+
+def test_eager_learner_on_a_replay_of_the_static_rollouts_sim_chooses_its_actions():
+    """The check of the CUDA test and of bench/replay_check.py, here on a CPU where it holds to
+    the bit: an eager learner trained on a replay of the Sim outputs a static rollout saw
+    chooses the static rollout's actions at every step, through an update, and ends with its
+    weights; a stale read in the static rollout breaks it (checked by hand in session 46)."""
+    cfg = cp.SimConfig()
+    cfg.terrain.kind = "flat"
+    sim = cp.Sim(cfg, num_envs=4, device="cpu", seed=0, validate_actions=False)
+
+    def make(env, first: bool) -> OnPolicyRunner:
+        tc = TrainConfig(actor_hidden_dims=(32, 32), critic_hidden_dims=(32, 32),
+                         num_steps_per_env=6, num_mini_batches=2, seed=0, graph_collect=first)
+        return OnPolicyRunner(env, tc, sim_cfg=cfg, verbose=False, tensorboard=False)
+
+    res = replay_check(sim, make, 2)
+    static, eager, rec = res["first"], res["replayed"], res["recorder"]
+    assert static.static is not None and eager.static is None
+    assert len(rec.actions) == len(eager.env.actions) == 12 and len(rec.resets) == 1
+    assert res["gap"] == res["control_gap"] == [0.0, 0.0]
+    assert same(records(res["history_first"]), records(res["history_replayed"]))
+    for p, q in zip(static.alg.params, eager.alg.params, strict=True):
+        assert torch.equal(p, q)
+    with pytest.raises(IndexError, match="step 13 asked of a recording of 12 steps"):
+        eager.env.step(rec.actions[0])
+    with pytest.raises(IndexError, match="reset 2 asked of a recording of 1 resets"):
+        eager.env.reset()
+    with pytest.raises(ValueError, match="iterations = 0; allowed range"):
+        replay_check(sim, make, 0)
 
 
 def test_static_rollout_launches_a_handful_of_operators_a_step(tmp_path):

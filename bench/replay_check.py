@@ -1,0 +1,126 @@
+"""Does the graphed learner train on the Sim as the eager one does, at the training's size?
+
+    python bench/replay_check.py --device cuda:0 --envs 4096 --iterations 4 \
+        --config-from corridorpush/policies/full.pt --out rc      # --modes update collect
+
+Two training runs of the Sim cannot say: its contact solve on CUDA need not repeat to the bit,
+and Adam makes rounding-size differences steps of the learning rate's size
+(``corridorpush/learn/replay.py``). Here, for each mode, a learner trains on the Sim for
+``--iterations`` while every env output and action is recorded, then an eager learner from the
+same seed trains on a replay of those outputs, and a second eager one on the replay again (the
+control, the eager learner's own repeatability on this device). The modes: ``update`` (the
+first learner with ``train.graph_update``, its rollout eager: what sessions 44 and 46 trained
+with), ``collect`` (``train.graph_update`` and ``train.graph_collect``) and ``eager`` (the
+first learner eager too: the method's own check). The config is the one ``corridorpush train``
+would use (the preset, or ``--config-from``'s checkpoint, with ``--set`` overrides), TF32 as it
+says. Per mode and iteration it reports the largest action gap to the first learner (and the
+control's), how far the records (losses, learning rate, rewards) lie apart, and the trained
+networks' outputs on the last rollout's observations; a mode passes where every iteration's
+actions agree within ``--tol`` (absolute; actions are of order 1). First it checks that the
+physics is sane (robots standing, no NaN, feet in contact). Writes ``replay_check.json`` and
+``.md`` under ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+import torch
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from corridorpush.evaluation.report import write_result_files  # noqa: E402
+from corridorpush.learn.replay import replay_check  # noqa: E402
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from env_steps import sanity  # noqa: E402
+from profile_train import train_configs  # noqa: E402
+from update_bench import device_name  # noqa: E402
+
+KEYS = ("mean_step_reward", "surrogate", "value_function", "approx_kl", "cost_value_function",
+        "learning_rate")
+MODES = {"eager": (False, False), "update": (True, False), "collect": (True, True)}
+
+
+def check_mode(mode: str, sim_cfg, train_cfg, args) -> dict:
+    from corridorpush.learn.runner import OnPolicyRunner
+    from corridorpush.sim import Sim
+    graph_update, graph_collect = MODES[mode]
+
+    def make(env, first: bool) -> OnPolicyRunner:
+        cfg = train_cfg.from_dict({**train_cfg.to_dict(), "save_interval": 10 ** 6,
+                                   "graph_update": graph_update and first,
+                                   "graph_collect": graph_collect and first})
+        return OnPolicyRunner(env, cfg, None, sim_cfg=sim_cfg, verbose=False,
+                              tensorboard=False)
+
+    sim = Sim(sim_cfg, num_envs=args.envs, device=args.device, seed=0, validate_actions=False)
+    res = replay_check(sim, make, args.iterations)
+    first, replayed = res["first"], res["replayed"]
+    rec = {k: max(abs(a[k] - b[k]) / max(abs(a[k]), 1e-6)
+                  for a, b in zip(res["history_first"], res["history_replayed"], strict=True))
+           for k in KEYS}
+    obs_a, obs_c = first.alg.storage.actor_obs, first.alg.storage.critic_obs
+    with torch.inference_mode():
+        outs = [(r.policy.act_inference(obs_a), r.policy.evaluate(obs_c), r.cost_critic(obs_c))
+                for r in (first, replayed)]
+    net = max(float((a - b).abs().max()) for a, b in zip(*outs, strict=True))
+    captured = first.alg.graph_captured and (first.static is None or first.static.graphed)
+    return {"graph_update": graph_update, "graph_collect": graph_collect,
+            "graphs_captured": bool(captured), "gap": res["gap"],
+            "control_gap": res["control_gap"], "max_rel_record_diff": rec,
+            "max_network_output_diff": net,
+            "mean_step_reward": [h["mean_step_reward"] for h in res["history_first"]],
+            "passed": max(res["gap"]) <= args.tol}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(allow_abbrev=False, description=__doc__.split("\n\n")[0])
+    p.add_argument("--device", default="cuda:0")
+    p.add_argument("--envs", type=int, default=4096)
+    p.add_argument("--iterations", type=int, default=4)
+    p.add_argument("--modes", nargs="+", default=["update", "collect"], choices=tuple(MODES))
+    p.add_argument("--preset", default=None, help="full, noc or noa (default: full)")
+    p.add_argument("--config-from", default=None,
+                   help="checkpoint whose saved config to train with (a new run, from scratch)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--tol", type=float, default=1e-4,
+                   help="largest action gap [action units] a mode passes with")
+    p.add_argument("--out", default=None)
+    args = p.parse_args(argv)
+    if args.envs < 1 or args.iterations < 1 or not args.tol > 0:
+        raise SystemExit(f"--envs {args.envs}, --iterations {args.iterations}, --tol "
+                         f"{args.tol}: allowed --envs >= 1, --iterations >= 1, --tol > 0")
+    sim_cfg, train_cfg, _ = train_configs(args)
+    from corridorpush.sim import Sim
+    sane = sanity(Sim(sim_cfg, num_envs=min(args.envs, 256), device=args.device, seed=0,
+                      validate_actions=False))
+    if not sane["sane"]:
+        raise SystemExit(f"physics not sane, nothing compared: {sane}")
+    name = device_name(torch.device(args.device))
+    modes = {m: check_mode(m, sim_cfg, train_cfg, args) for m in args.modes}
+    res = {"device": name, "torch": torch.__version__, "envs": args.envs,
+           "iterations": args.iterations, "tf32": bool(train_cfg.tf32), "tol": args.tol,
+           "sanity": sane, "modes": modes}
+    lines = [f"# Graphed learner against eager on a replay of its Sim, {name}, {args.envs} envs",
+             "", f"torch {torch.__version__}; {args.iterations} iterations a mode of "
+             f"{train_cfg.num_steps_per_env} steps; TF32 {'on' if train_cfg.tf32 else 'off'}; "
+             f"sanity: {sane['standing_share']:.0%} standing, {sane['contacts_per_env']:.1f} "
+             "contacts an env", "",
+             "| mode | captured | action gap by iteration | control gap | records (rel.) | "
+             "networks | passed |", "|---|---|---|---|---:|---:|---|"]
+    for m, r in modes.items():
+        gaps = " ".join(f"{g:.1e}" for g in r["gap"])
+        lines.append(f"| {m} | {r['graphs_captured']} | {gaps} | {max(r['control_gap']):.1e} | "
+                     f"{max(r['max_rel_record_diff'].values()):.1e} | "
+                     f"{r['max_network_output_diff']:.1e} | {'yes' if r['passed'] else 'NO'} |")
+    text = "\n".join(lines) + "\n"
+    print(text, flush=True)
+    if args.out:
+        write_result_files(args.out, "replay_check", res, text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

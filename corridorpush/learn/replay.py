@@ -1,0 +1,143 @@
+"""Recording an env's step outputs and replaying them to another learner: whether a graphed
+learner (``train.graph_update``, ``train.graph_collect``) trains as the eager one does, on the
+Sim, at any size.
+
+Two training runs of the Sim are no measure of that. Its contact solve on CUDA need not repeat
+to the bit from run to run, and Adam turns rounding-size gradient differences on an observation
+that is zero up to rounding (the base x-axis' y component in the heading frame) into steps of
+the learning rate's size (session 46: 5 of 44 160 first-layer weights, all of that input's
+column, 2e-4 apart after 2 iterations of 4 envs). So:
+
+* :class:`Recorder` wraps an env and keeps a copy of what each ``reset`` and ``step`` gave and
+  of the actions each step got, and hands the env's own outputs on (the learner reads the Sim's
+  zero-copy views as in training);
+* :class:`Replay` is an env that gives those outputs back in order, whatever the actions;
+* :func:`replay_check` trains a learner on a :class:`Recorder` of the env, then a second one
+  from the same seed on a :class:`Replay` of it, and a third on the replay again (the control):
+  the second sees exactly the first one's inputs, so the same learner code chooses the same
+  actions at every step, through every update. Where the first is graphed and the second eager,
+  a graph that reads stale memory (an old observation, a freed buffer, a value baked in at its
+  capture) chooses other actions from the step after; rounding alone drifts slowly.
+
+What this cannot see is the env's own stream ordering (the recorded outputs are what the learner
+read): ``tests/test_gpu.py`` checks that separately.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from ..env import Observation, StepResult
+
+
+def clone(x):
+    """A deep copy of step outputs: tensors cloned, dicts and step results rebuilt."""
+    if isinstance(x, torch.Tensor):
+        return x.detach().clone()
+    if isinstance(x, dict):
+        return {k: clone(v) for k, v in x.items()}
+    if isinstance(x, Observation):
+        return Observation(clone(x.actor), clone(x.critic))
+    if isinstance(x, StepResult):
+        return StepResult(obs=clone(x.obs), reward=clone(x.reward), cost=clone(x.cost),
+                          done=clone(x.done), time_out=clone(x.time_out),
+                          info=clone(x.info))
+    return x
+
+
+class Recorder:
+    """``env`` with a copy of every ``reset`` (``resets``), ``step`` output (``outputs``) and
+    the actions each step got (``actions``); every other attribute is the env's."""
+
+    def __init__(self, env):
+        self.env = env
+        self.resets: list[Observation] = []
+        self.outputs: list[StepResult] = []
+        self.actions: list[torch.Tensor] = []
+
+    def __getattr__(self, name):
+        return getattr(self.env, name)
+
+    def reset(self):
+        obs = self.env.reset()
+        self.resets.append(clone(obs))
+        return obs
+
+    def step(self, actions: torch.Tensor):
+        self.actions.append(clone(actions))
+        out = self.env.step(actions)
+        self.outputs.append(clone(out))
+        return out
+
+
+class Replay:
+    """A VecEnv that hands back ``rec``'s resets and step outputs in order (fresh copies) and
+    keeps the actions it gets (``actions``), to compare with ``rec.actions``."""
+
+    def __init__(self, rec: Recorder):
+        env = rec.env
+        self.num_envs, self.num_actions = env.num_envs, env.num_actions
+        self.num_actor_obs, self.num_critic_obs = env.num_actor_obs, env.num_critic_obs
+        self.cost_names, self.device = tuple(env.cost_names), env.device
+        self._rec = rec
+        self.actions: list[torch.Tensor] = []
+        self._resets = 0
+
+    def reset(self) -> Observation:
+        if self._resets >= len(self._rec.resets):
+            raise IndexError(f"Replay: reset {self._resets + 1} asked of a recording of "
+                             f"{len(self._rec.resets)} resets")
+        obs = clone(self._rec.resets[self._resets])
+        self._resets += 1
+        return obs
+
+    def step(self, actions: torch.Tensor) -> StepResult:
+        i = len(self.actions)
+        if i >= len(self._rec.outputs):
+            raise IndexError(f"Replay: step {i + 1} asked of a recording of "
+                             f"{len(self._rec.outputs)} steps")
+        self.actions.append(clone(actions))
+        return clone(self._rec.outputs[i])
+
+    def state_dict(self) -> dict:
+        return {}
+
+    def load_state_dict(self, state: dict) -> None:
+        pass
+
+
+def action_gaps(a: list[torch.Tensor], b: list[torch.Tensor], steps_per_iteration: int
+                ) -> list[float]:
+    """Per iteration, the largest ``|a - b|`` over its steps' actions (two recordings)."""
+    if len(a) != len(b):
+        raise ValueError(f"action_gaps: {len(a)} against {len(b)} recorded steps")
+    gaps = [float((x - y).abs().max()) for x, y in zip(a, b, strict=True)]
+    k = steps_per_iteration
+    return [max(gaps[i:i + k]) for i in range(0, len(gaps), k)]
+
+
+def replay_check(env, make_runner, iterations: int) -> dict:
+    """Train ``make_runner(env_like, first=True)`` for ``iterations`` on a :class:`Recorder`
+    of ``env``, then ``make_runner(replay, first=False)`` twice on replays of it (the second
+    is the control). ``make_runner`` must seed alike each call (``OnPolicyRunner`` does, from
+    its ``TrainConfig.seed``). Returns the runners (``first``, ``replayed``, ``control``), their
+    records (``history_*``), the :class:`Recorder` (``recorder``) and per iteration the largest
+    action gap of ``replayed`` against ``first`` (``gap``) and of ``control`` against
+    ``replayed`` (``control_gap``: the learner's own repeatability on the device)."""
+    if iterations < 1:
+        raise ValueError(f"replay_check: iterations = {iterations}; allowed range [1, inf)")
+    rec = Recorder(env)
+    first = make_runner(rec, True)
+    hist_first = first.learn(iterations)
+    runs = {}
+    for name in ("replayed", "control"):
+        r = make_runner(Replay(rec), False)
+        runs[name] = (r, r.learn(iterations))
+    k = first.cfg.num_steps_per_env
+    out = {"first": first, "history_first": hist_first, "recorder": rec}
+    for name, (r, hist) in runs.items():
+        out[name], out["history_" + name] = r, hist
+    out["gap"] = action_gaps(rec.actions, runs["replayed"][0].env.actions, k)
+    out["control_gap"] = action_gaps(runs["replayed"][0].env.actions,
+                                     runs["control"][0].env.actions, k)
+    return out
