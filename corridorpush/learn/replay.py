@@ -56,6 +56,8 @@ class Recorder:
         self.actions: list[torch.Tensor] = []
 
     def __getattr__(self, name):
+        if name == "env":            # not set yet (a copy being made): no recursion
+            raise AttributeError(name)
         return getattr(self.env, name)
 
     def reset(self):
