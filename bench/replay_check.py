@@ -67,12 +67,23 @@ def check_mode(mode: str, sim_cfg, train_cfg, args) -> dict:
                 for r in (first, replayed)]
     net = max(float((a - b).abs().max()) for a, b in zip(*outs, strict=True))
     captured = first.alg.graph_captured and (first.static is None or first.static.graphed)
+    k = first.cfg.num_steps_per_env
+    over = [i for i, g in enumerate(res["step_gap"]) if g > args.tol]
+    # where a graph first differs: step 0 of iteration 1 is before any update, so a gap there is
+    # the rollout's; from the first step of iteration 2 on it follows an update
+    first_over = None if not over else {"iteration": over[0] // k + 1, "step": over[0] % k}
     return {"graph_update": graph_update, "graph_collect": graph_collect,
             "graphs_captured": bool(captured), "gap": res["gap"],
-            "control_gap": res["control_gap"], "max_rel_record_diff": rec,
+            "control_gap": res["control_gap"], "first_gap_over_tol": first_over,
+            "max_rel_record_diff": rec,
             "max_network_output_diff": net,
             "mean_step_reward": [h["mean_step_reward"] for h in res["history_first"]],
             "passed": max(res["gap"]) <= args.tol}
+
+
+def where(first: dict | None) -> str:
+    """The first step whose gap is over the tolerance, as "iteration i, step s", or "-"."""
+    return "-" if first is None else f"iteration {first['iteration']}, step {first['step']}"
 
 
 def main(argv=None) -> int:
@@ -109,12 +120,13 @@ def main(argv=None) -> int:
              f"sanity: {sane['standing_share']:.0%} standing, {sane['contacts_per_env']:.1f} "
              "contacts an env", "",
              "| mode | captured | action gap by iteration | control gap | records (rel.) | "
-             "networks | passed |", "|---|---|---|---|---:|---:|---|"]
+             "networks | first gap > tol | passed |", "|---|---|---|---|---:|---:|---|---|"]
     for m, r in modes.items():
         gaps = " ".join(f"{g:.1e}" for g in r["gap"])
         lines.append(f"| {m} | {r['graphs_captured']} | {gaps} | {max(r['control_gap']):.1e} | "
                      f"{max(r['max_rel_record_diff'].values()):.1e} | "
-                     f"{r['max_network_output_diff']:.1e} | {'yes' if r['passed'] else 'NO'} |")
+                     f"{r['max_network_output_diff']:.1e} | {where(r['first_gap_over_tol'])} | "
+                     f"{'yes' if r['passed'] else 'NO'} |")
     text = "\n".join(lines) + "\n"
     print(text, flush=True)
     if args.out:

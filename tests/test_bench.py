@@ -181,6 +181,7 @@ def test_replay_check_cpu(tmp_path, monkeypatch):
     assert r["sanity"]["sane"] and sorted(r["modes"]) == ["collect", "eager"]
     for m in r["modes"].values():
         assert m["passed"] and m["gap"] == m["control_gap"] == [0.0]
+        assert m["first_gap_over_tol"] is None
         assert m["max_network_output_diff"] == 0.0
     from corridorpush.learn import replay
     step = replay.Replay.step
@@ -192,6 +193,7 @@ def test_replay_check_cpu(tmp_path, monkeypatch):
     assert mod.main(argv + ["--modes", "eager", "--out", str(tmp_path / "late")]) == 0
     m = json.loads((tmp_path / "late" / "replay_check.json").read_text())["modes"]["eager"]
     assert not m["passed"] and m["gap"][0] > 1e-3
+    assert m["first_gap_over_tol"] == {"iteration": 1, "step": 2}   # the first stale observation
     with pytest.raises(SystemExit, match="--tol 0.0"):
         mod.main(["--device", "cpu", "--tol", "0"])
 

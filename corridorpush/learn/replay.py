@@ -108,13 +108,17 @@ class Replay:
         pass
 
 
+def step_gaps(a: list[torch.Tensor], b: list[torch.Tensor]) -> list[float]:
+    """Per step, the largest ``|a - b|`` of two recordings' actions."""
+    if len(a) != len(b):
+        raise ValueError(f"step_gaps: {len(a)} against {len(b)} recorded steps")
+    return [float((x - y).abs().max()) for x, y in zip(a, b, strict=True)]
+
+
 def action_gaps(a: list[torch.Tensor], b: list[torch.Tensor], steps_per_iteration: int
                 ) -> list[float]:
     """Per iteration, the largest ``|a - b|`` over its steps' actions (two recordings)."""
-    if len(a) != len(b):
-        raise ValueError(f"action_gaps: {len(a)} against {len(b)} recorded steps")
-    gaps = [float((x - y).abs().max()) for x, y in zip(a, b, strict=True)]
-    k = steps_per_iteration
+    gaps, k = step_gaps(a, b), steps_per_iteration
     return [max(gaps[i:i + k]) for i in range(0, len(gaps), k)]
 
 
@@ -124,8 +128,9 @@ def replay_check(env, make_runner, iterations: int) -> dict:
     is the control). ``make_runner`` must seed alike each call (``OnPolicyRunner`` does, from
     its ``TrainConfig.seed``). Returns the runners (``first``, ``replayed``, ``control``), their
     records (``history_*``), the :class:`Recorder` (``recorder``) and per iteration the largest
-    action gap of ``replayed`` against ``first`` (``gap``) and of ``control`` against
-    ``replayed`` (``control_gap``: the learner's own repeatability on the device)."""
+    action gap of ``replayed`` against ``first`` (``gap``; per step: ``step_gap``) and of
+    ``control`` against ``replayed`` (``control_gap``: the learner's own repeatability on the
+    device)."""
     if iterations < 1:
         raise ValueError(f"replay_check: iterations = {iterations}; allowed range [1, inf)")
     rec = Recorder(env)
@@ -139,6 +144,7 @@ def replay_check(env, make_runner, iterations: int) -> dict:
     out = {"first": first, "history_first": hist_first, "recorder": rec}
     for name, (r, hist) in runs.items():
         out[name], out["history_" + name] = r, hist
+    out["step_gap"] = step_gaps(rec.actions, runs["replayed"][0].env.actions)
     out["gap"] = action_gaps(rec.actions, runs["replayed"][0].env.actions, k)
     out["control_gap"] = action_gaps(runs["replayed"][0].env.actions,
                                      runs["control"][0].env.actions, k)
