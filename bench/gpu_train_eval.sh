@@ -50,8 +50,9 @@
 #                     alike with it and collects faster, else false (the default, eager)
 #   REPLAY_CHECK=1    bench/replay_check.py at $ENVS envs with the new runs' config (about a
 #                     minute): the graphed learner (update; update + collect) against eager ones
-#                     trained on a replay of its Sim's outputs; a mode that fails turns its graph
-#                     off for this command's new runs (REPLAY_ITERS=4 iterations a mode)
+#                     trained on a replay of its Sim's outputs, through a checkpoint and a new
+#                     runner half-way; a mode that fails turns its graph off for this command's
+#                     new runs (REPLAY_ITERS=4 iterations a mode, at least 2)
 #   EVAL="full noc"   Table XI for these runs (216 trials per cell), PLAY=1 the missions (Full)
 #   PACK_CACHE=1      bring Warp's kernel cache back in parts (carry them as .warpcache_a, ... next time,
 #                     in staging calls that run bench/stage_carry.sh)
@@ -223,7 +224,8 @@ if [ -n "${REPLAY_CHECK:-}" ]; then
   pp=(${PRESET:-full}); [ -z "$src" ] && rc+=(--preset "${pp[0]}")
   rm -rf /tmp/bench/replay_check
   timeout $(( $(left) < 240 ? $(left) : 240 )) python3 bench/replay_check.py --device $DEV \
-      --envs $ENVS --iterations ${REPLAY_ITERS:-4} --modes update collect \
+      --envs $ENVS --iterations ${REPLAY_ITERS:-4} --resume-at $(( (${REPLAY_ITERS:-4} + 1) / 2 )) \
+      --modes update collect \
       --set sim.terrain.kind=\"$TERRAIN\" "${rc[@]}" --out /tmp/bench/replay_check \
       > /tmp/logs/replay_check.log 2>&1
   echo "replay_check exit $? ($(elapsed) s)" | tee -a "$SUM"

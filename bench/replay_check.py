@@ -56,7 +56,7 @@ def check_mode(mode: str, sim_cfg, train_cfg, args) -> dict:
                               tensorboard=False)
 
     sim = Sim(sim_cfg, num_envs=args.envs, device=args.device, seed=0, validate_actions=False)
-    res = replay_check(sim, make, args.iterations)
+    res = replay_check(sim, make, args.iterations, args.resume_at)
     first, replayed = res["first"], res["replayed"]
     rec = {k: max(abs(a[k] - b[k]) / max(abs(a[k]), 1e-6)
                   for a, b in zip(res["history_first"], res["history_replayed"], strict=True))
@@ -96,6 +96,9 @@ def main(argv=None) -> int:
     p.add_argument("--config-from", default=None,
                    help="checkpoint whose saved config to train with (a new run, from scratch)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--resume-at", type=int, default=None,
+                   help="every learner saves a checkpoint at this iteration and goes on in a "
+                        "new runner loaded from it (its graphs captured anew)")
     p.add_argument("--tol", type=float, default=1e-4,
                    help="largest action gap [action units] a mode passes with")
     p.add_argument("--out", default=None)
@@ -103,6 +106,9 @@ def main(argv=None) -> int:
     if args.envs < 1 or args.iterations < 1 or not args.tol > 0:
         raise SystemExit(f"--envs {args.envs}, --iterations {args.iterations}, --tol "
                          f"{args.tol}: allowed --envs >= 1, --iterations >= 1, --tol > 0")
+    if args.resume_at is not None and not 1 <= args.resume_at < args.iterations:
+        raise SystemExit(f"--resume-at {args.resume_at}: allowed range [1, "
+                         f"{args.iterations - 1}] (below --iterations {args.iterations})")
     sim_cfg, train_cfg, _ = train_configs(args)
     from corridorpush.sim import Sim
     sane = sanity(Sim(sim_cfg, num_envs=min(args.envs, 256), device=args.device, seed=0,
@@ -112,11 +118,15 @@ def main(argv=None) -> int:
     name = device_name(torch.device(args.device))
     modes = {m: check_mode(m, sim_cfg, train_cfg, args) for m in args.modes}
     res = {"device": name, "torch": torch.__version__, "envs": args.envs,
-           "iterations": args.iterations, "tf32": bool(train_cfg.tf32), "tol": args.tol,
+           "iterations": args.iterations, "resume_at": args.resume_at,
+           "tf32": bool(train_cfg.tf32), "tol": args.tol,
            "sanity": sane, "modes": modes}
     lines = [f"# Graphed learner against eager on a replay of its Sim, {name}, {args.envs} envs",
              "", f"torch {torch.__version__}; {args.iterations} iterations a mode of "
-             f"{train_cfg.num_steps_per_env} steps; TF32 {'on' if train_cfg.tf32 else 'off'}; "
+             f"{train_cfg.num_steps_per_env} steps"
+             + (f", a checkpoint and a new runner after iteration {args.resume_at}"
+                if args.resume_at else "")
+             + f"; TF32 {'on' if train_cfg.tf32 else 'off'}; "
              f"sanity: {sane['standing_share']:.0%} standing, {sane['contacts_per_env']:.1f} "
              "contacts an env", "",
              "| mode | captured | action gap by iteration | control gap | records (rel.) | "

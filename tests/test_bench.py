@@ -167,20 +167,22 @@ def test_graph_train_check_cpu(tmp_path, monkeypatch):
 
 
 def test_replay_check_cpu(tmp_path, monkeypatch):
-    """bench/replay_check.py on CPU (4 envs, one iteration of 4 steps): the eager and the
-    graphed modes choose the first learner's actions to the bit; a replay handed out one step
-    late (a stale read) fails the check."""
+    """bench/replay_check.py on CPU (4 envs, iterations of 4 steps): the eager and the graphed
+    modes choose the first learner's actions to the bit through a checkpoint and a new runner;
+    a replay handed out one step late (a stale read) fails the check at its first stale step."""
     spec = importlib.util.spec_from_file_location("replay_check",
                                                   ROOT / "bench" / "replay_check.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    argv = ["--device", "cpu", "--envs", "4", "--iterations", "1", "--set",
-            "train.num_steps_per_env=4", "--set", "sim.terrain.kind=flat"]
-    assert mod.main(argv + ["--modes", "eager", "collect", "--out", str(tmp_path)]) == 0
+    argv = ["--device", "cpu", "--envs", "4", "--set", "train.num_steps_per_env=4", "--set",
+            "sim.terrain.kind=flat"]
+    assert mod.main(argv + ["--iterations", "2", "--resume-at", "1", "--modes", "eager",
+                            "collect", "--out", str(tmp_path)]) == 0
     r = json.loads((tmp_path / "replay_check.json").read_text())
     assert r["sanity"]["sane"] and sorted(r["modes"]) == ["collect", "eager"]
+    assert r["resume_at"] == 1
     for m in r["modes"].values():
-        assert m["passed"] and m["gap"] == m["control_gap"] == [0.0]
+        assert m["passed"] and m["gap"] == m["control_gap"] == [0.0, 0.0]
         assert m["first_gap_over_tol"] is None
         assert m["max_network_output_diff"] == 0.0
     from corridorpush.learn import replay
@@ -190,12 +192,15 @@ def test_replay_check_cpu(tmp_path, monkeypatch):
         step(self, actions)
         return replay.clone(self._rec.outputs[max(len(self.actions) - 2, 0)])
     monkeypatch.setattr(replay.Replay, "step", late)
-    assert mod.main(argv + ["--modes", "eager", "--out", str(tmp_path / "late")]) == 0
+    assert mod.main(argv + ["--iterations", "1", "--modes", "eager", "--out",
+                            str(tmp_path / "late")]) == 0
     m = json.loads((tmp_path / "late" / "replay_check.json").read_text())["modes"]["eager"]
     assert not m["passed"] and m["gap"][0] > 1e-3
     assert m["first_gap_over_tol"] == {"iteration": 1, "step": 2}   # the first stale observation
     with pytest.raises(SystemExit, match="--tol 0.0"):
         mod.main(["--device", "cpu", "--tol", "0"])
+    with pytest.raises(SystemExit, match=r"--resume-at 4: allowed range \[1, 3\]"):
+        mod.main(["--device", "cpu", "--iterations", "4", "--resume-at", "4"])
 
 
 def test_protocol_probe_cpu(tmp_path):

@@ -25,6 +25,9 @@ read): ``tests/test_gpu.py`` checks that separately.
 
 from __future__ import annotations
 
+import tempfile
+from pathlib import Path
+
 import torch
 
 from ..env import Observation, StepResult
@@ -122,30 +125,47 @@ def action_gaps(a: list[torch.Tensor], b: list[torch.Tensor], steps_per_iteratio
     return [max(gaps[i:i + k]) for i in range(0, len(gaps), k)]
 
 
-def replay_check(env, make_runner, iterations: int) -> dict:
+def _train(make_runner, env, first: bool, iterations: int, resume_at: int | None, path):
+    """``iterations`` of a new runner on ``env``; with ``resume_at``, a checkpoint at that
+    iteration and the rest in another new runner that loads it (its graphs captured anew)."""
+    r = make_runner(env, first)
+    hist = r.learn(resume_at or iterations)
+    if resume_at:
+        r.save(path)
+        r = make_runner(env, first)
+        r.load(path)
+        hist += r.learn(iterations - resume_at)
+    return r, hist
+
+
+def replay_check(env, make_runner, iterations: int, resume_at: int | None = None) -> dict:
     """Train ``make_runner(env_like, first=True)`` for ``iterations`` on a :class:`Recorder`
     of ``env``, then ``make_runner(replay, first=False)`` twice on replays of it (the second
     is the control). ``make_runner`` must seed alike each call (``OnPolicyRunner`` does, from
-    its ``TrainConfig.seed``). Returns the runners (``first``, ``replayed``, ``control``), their
-    records (``history_*``), the :class:`Recorder` (``recorder``) and per iteration the largest
-    action gap of ``replayed`` against ``first`` (``gap``; per step: ``step_gap``) and of
-    ``control`` against ``replayed`` (``control_gap``: the learner's own repeatability on the
-    device)."""
+    its ``TrainConfig.seed``). With ``resume_at`` (in [1, iterations)) every learner saves a
+    checkpoint at that iteration and goes on in a new runner loaded from it, as a training
+    resumed across commands does. Returns the runners (``first``, ``replayed``, ``control``),
+    their records (``history_*``), the :class:`Recorder` (``recorder``) and per iteration the
+    largest action gap of ``replayed`` against ``first`` (``gap``; per step: ``step_gap``) and
+    of ``control`` against ``replayed`` (``control_gap``: the learner's own repeatability on
+    the device)."""
     if iterations < 1:
         raise ValueError(f"replay_check: iterations = {iterations}; allowed range [1, inf)")
+    if resume_at is not None and not 1 <= resume_at < iterations:
+        raise ValueError(f"replay_check: resume_at = {resume_at}; allowed range "
+                         f"[1, {iterations - 1}] (iterations = {iterations})")
     rec = Recorder(env)
-    first = make_runner(rec, True)
-    hist_first = first.learn(iterations)
-    runs = {}
-    for name in ("replayed", "control"):
-        r = make_runner(Replay(rec), False)
-        runs[name] = (r, r.learn(iterations))
+    with tempfile.TemporaryDirectory() as tmp:
+        ck = lambda name: Path(tmp) / f"{name}.pt"   # noqa: E731
+        first, hist_first = _train(make_runner, rec, True, iterations, resume_at, ck("first"))
+        runs = {name: _train(make_runner, Replay(rec), False, iterations, resume_at, ck(name))
+                for name in ("replayed", "control")}
     k = first.cfg.num_steps_per_env
     out = {"first": first, "history_first": hist_first, "recorder": rec}
     for name, (r, hist) in runs.items():
         out[name], out["history_" + name] = r, hist
-    out["step_gap"] = step_gaps(rec.actions, runs["replayed"][0].env.actions)
-    out["gap"] = action_gaps(rec.actions, runs["replayed"][0].env.actions, k)
-    out["control_gap"] = action_gaps(runs["replayed"][0].env.actions,
-                                     runs["control"][0].env.actions, k)
+    replayed = runs["replayed"][0].env.actions
+    out["step_gap"] = step_gaps(rec.actions, replayed)
+    out["gap"] = action_gaps(rec.actions, replayed, k)
+    out["control_gap"] = action_gaps(replayed, runs["control"][0].env.actions, k)
     return out
