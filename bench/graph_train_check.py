@@ -9,16 +9,16 @@ to end, on the toy task.
 replayed as a CUDA graph and the learner's side of each rollout step as two
 (``corridorpush.learn.collect``): collection, update, logging, a checkpoint, and a resume from
 it in a new runner (a new optimizer state, so the graphs are captured anew) for
-``--resume-iterations`` more. The env is the toy point mass (``corridorpush.learn.toy``, torch only: no Warp, no
-Newton, so it runs on a machine without the wheels) with the shipped policy's network sizes and
-PPO settings, TF32 off. It reports, per mode, the median collection and update times per
-iteration, the first and last iterations' mean step reward, and how far the two runs' records
-(losses, learning rate, rewards) and final weights lie apart: the graphed run passes where they
-agree to 1e-4 (relative) at every iteration. A third run, eager again from the same seed, is
-the control: how far two eager runs lie apart on this device (0 on a CPU; on a GPU, atomics in
-the reductions can make two eager runs drift apart, and a graphed run that drifts no further than
-that has trained as the eager one does). Writes ``graph_train_check.json`` and ``.md`` under
-``--out``.
+``--resume-iterations`` more. The env is the toy point mass (``corridorpush.learn.toy``, torch
+only: no Warp, no Newton, so it runs on a machine without the wheels) with the shipped policy's
+network sizes and PPO settings, TF32 off. It reports, per mode, the median collection and update
+times per iteration, the first and last iterations' mean step reward, and how far the two runs'
+records (losses, learning rate, rewards) and final weights lie apart: the graphed run passes
+where they agree to 1e-4 (relative) at every iteration. A third run, eager again from the same
+seed, is the control: how far two eager runs lie apart on this device (0 on a CPU; on a GPU,
+atomics in the reductions can make two eager runs drift apart, and a graphed run that drifts no
+further than that has trained as the eager one does). Writes ``graph_train_check.json`` and
+``.md`` under ``--out``.
 """
 
 from __future__ import annotations
@@ -55,14 +55,21 @@ def _runner(envs: int, device, graph: bool, run_dir: str, collect: bool) -> OnPo
     return OnPolicyRunner(env, cfg, run_dir, verbose=False, tensorboard=False)
 
 
+def captured(r: OnPolicyRunner) -> bool:
+    """Whether the runner holds its update, and its rollout where it has one, as CUDA graphs."""
+    return r.alg.graph_captured and (r.static is None or r.static.graphed)
+
+
+def record_diffs(ha: list[dict], hb: list[dict]) -> dict:
+    """Per key of :data:`KEYS`, the largest relative difference of two runs' records."""
+    return {k: max(abs(a[k] - b[k]) / max(abs(a[k]), 1e-6) for a, b in zip(ha, hb, strict=True))
+            for k in KEYS}
+
+
 def train(envs: int, device, graph: bool, iterations: int, resume_iterations: int,
           root: str, name: str | None = None, collect: bool = True) -> dict:
     """One run: ``iterations``, a checkpoint, then ``resume_iterations`` in a new runner."""
     run_dir = os.path.join(root, name or ("graph" if graph else "eager"))
-
-    def captured(r: OnPolicyRunner) -> bool:
-        return r.alg.graph_captured and (r.static is None or r.static.graphed)
-
     runner = _runner(envs, device, graph, run_dir, collect)
     hist = runner.learn(iterations)
     graphed = captured(runner)
@@ -83,12 +90,8 @@ def train(envs: int, device, graph: bool, iterations: int, resume_iterations: in
 
 def compare(a: dict, b: dict) -> dict:
     """Largest relative differences of two runs' records (per key) and final weights."""
-    worst = {k: 0.0 for k in KEYS}
-    for ha, hb in zip(a["history"], b["history"], strict=True):
-        for k in KEYS:
-            worst[k] = max(worst[k], abs(ha[k] - hb[k]) / max(abs(ha[k]), 1e-6))
     p_rel = max_rel_diff(a["params"], b["params"])
-    return verdict(p_rel, worst, "max_rel_record_diff")
+    return verdict(p_rel, record_diffs(a["history"], b["history"]), "max_rel_record_diff")
 
 
 def main(argv=None) -> int:
@@ -116,8 +119,8 @@ def main(argv=None) -> int:
     graphed = "graph_update + graph_collect" if not args.no_collect else "graph_update"
     res = {"device": name, "torch": torch.__version__, "envs": args.envs, "graphed": graphed,
            "iterations": args.iterations, "resume_iterations": args.resume_iterations,
-           "check": check, "control": control, "modes": {m: {k: v for k, v in r.items() if k != "params"}
-                                     for m, r in runs.items()}}
+           "check": check, "control": control,
+           "modes": {m: {k: v for k, v in r.items() if k != "params"} for m, r in runs.items()}}
     e, g = runs["eager"], runs["graph"]
     first = lambda r: r["history"][0]["mean_step_reward"]    # noqa: E731
     last = lambda r: r["history"][-1]["mean_step_reward"]    # noqa: E731

@@ -31,15 +31,14 @@ import torch
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from corridorpush.evaluation.report import write_result_files  # noqa: E402
-from corridorpush.learn.replay import replay_check  # noqa: E402
+from corridorpush.learn.replay import network_outputs, replay_check  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from env_steps import sanity  # noqa: E402
+from graph_train_check import captured, record_diffs  # noqa: E402
 from profile_train import train_configs  # noqa: E402
 from update_bench import device_name  # noqa: E402
 
-KEYS = ("mean_step_reward", "surrogate", "value_function", "approx_kl", "cost_value_function",
-        "learning_rate")
 MODES = {"eager": (False, False), "update": (True, False), "collect": (True, True)}
 
 
@@ -58,22 +57,17 @@ def check_mode(mode: str, sim_cfg, train_cfg, args) -> dict:
     sim = Sim(sim_cfg, num_envs=args.envs, device=args.device, seed=0, validate_actions=False)
     res = replay_check(sim, make, args.iterations, args.resume_at)
     first, replayed = res["first"], res["replayed"]
-    rec = {k: max(abs(a[k] - b[k]) / max(abs(a[k]), 1e-6)
-                  for a, b in zip(res["history_first"], res["history_replayed"], strict=True))
-           for k in KEYS}
-    obs_a, obs_c = first.alg.storage.actor_obs, first.alg.storage.critic_obs
-    with torch.inference_mode():
-        outs = [(r.policy.act_inference(obs_a), r.policy.evaluate(obs_c), r.cost_critic(obs_c))
-                for r in (first, replayed)]
+    rec = record_diffs(res["history_first"], res["history_replayed"])
+    obs = (first.alg.storage.actor_obs, first.alg.storage.critic_obs)
+    outs = [network_outputs(r, *obs) for r in (first, replayed)]
     net = max(float((a - b).abs().max()) for a, b in zip(*outs, strict=True))
-    captured = first.alg.graph_captured and (first.static is None or first.static.graphed)
     k = first.cfg.num_steps_per_env
     over = [i for i, g in enumerate(res["step_gap"]) if g > args.tol]
     # where a graph first differs: step 0 of iteration 1 is before any update, so a gap there is
     # the rollout's; from the first step of iteration 2 on it follows an update
     first_over = None if not over else {"iteration": over[0] // k + 1, "step": over[0] % k}
     return {"graph_update": graph_update, "graph_collect": graph_collect,
-            "graphs_captured": bool(captured), "gap": res["gap"],
+            "graphs_captured": captured(first), "gap": res["gap"],
             "control_gap": res["control_gap"], "first_gap_over_tol": first_over,
             "max_rel_record_diff": rec,
             "max_network_output_diff": net,

@@ -177,7 +177,7 @@ def test_graph_collect_replays_the_eager_rollout(tmp_path):
     # rounding-size differences on an input that is zero up to rounding steps of the learning
     # rate's size (corridorpush/learn/replay.py); so an eager learner trains on a replay of
     # what the graphed one's Sim gave and must choose its actions at every step
-    from corridorpush.learn.replay import replay_check
+    from corridorpush.learn.replay import network_outputs, replay_check
     cfg = _cfg()
     sim = cp.Sim(cfg, num_envs=4, device="cuda:0", seed=0)
     res = replay_check(sim, lambda env, first: _cuda_runner(env, first, sim_cfg=cfg,
@@ -190,12 +190,9 @@ def test_graph_collect_replays_the_eager_rollout(tmp_path):
     for a, b in zip(res["history_replayed"], res["history_first"], strict=True):
         for key in ("mean_step_reward", "surrogate", "value_function", "approx_kl"):
             assert a[key] == pytest.approx(b[key], rel=1e-4, abs=1e-6), key
-    # the trained networks as functions, on the last rollout's observations (a weight on an
-    # input that is always zero changes no output)
-    obs_a, obs_c = static.alg.storage.actor_obs, static.alg.storage.critic_obs
-    with torch.inference_mode():
-        outs = [(r.policy.act_inference(obs_a), r.policy.evaluate(obs_c), r.cost_critic(obs_c))
-                for r in (static, eager)]
+    # the trained networks as functions, on the last rollout's observations
+    obs = (static.alg.storage.actor_obs, static.alg.storage.critic_obs)
+    outs = [network_outputs(r, *obs) for r in (static, eager)]
     for a, b in zip(*outs, strict=True):
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
     assert torch.isfinite(sim.state.base_pos).all()

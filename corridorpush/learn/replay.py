@@ -125,6 +125,15 @@ def action_gaps(a: list[torch.Tensor], b: list[torch.Tensor], steps_per_iteratio
     return [max(gaps[i:i + k]) for i in range(0, len(gaps), k)]
 
 
+def network_outputs(runner, actor_obs: torch.Tensor, critic_obs: torch.Tensor) -> tuple:
+    """(mean action, value, cost values) of ``runner``'s networks on normalised observations:
+    two learners compared as functions (a weight on an input that is always zero changes no
+    output, though Adam may move it by the learning rate)."""
+    with torch.inference_mode():
+        return (runner.policy.act_inference(actor_obs), runner.policy.evaluate(critic_obs),
+                runner.cost_critic(critic_obs))
+
+
 def _train(make_runner, env, first: bool, iterations: int, resume_at: int | None, path):
     """``iterations`` of a new runner on ``env``; with ``resume_at``, a checkpoint at that
     iteration and the rest in another new runner that loads it (its graphs captured anew)."""
