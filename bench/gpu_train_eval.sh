@@ -52,7 +52,11 @@
 #                     minute): the graphed learner (update; update + collect) against eager ones
 #                     trained on a replay of its Sim's outputs, through a checkpoint and a new
 #                     runner half-way; a mode that fails turns its graph off for this command's
-#                     new runs (REPLAY_ITERS=4 iterations a mode, at least 2)
+#                     new runs (REPLAY_ITERS=4 iterations a mode, at least 2; REPLAY_MODES="update
+#                     collect"); LOCKSTEP=300 also runs each mode in lockstep with an eager
+#                     learner over 300 iterations of a fresh Sim, 2 recorded and replayed at a
+#                     time, both resumed in new runners every LOCKSTEP_RESUME=100 (about 0.6 s
+#                     an iteration at 4 096 envs, estimated)
 #   EVAL="full noc"   Table XI for these runs (216 trials per cell), PLAY=1 the missions (Full)
 #   PACK_CACHE=1      bring Warp's kernel cache back in parts (carry them as .warpcache_a, ... next time,
 #                     in staging calls that run bench/stage_carry.sh)
@@ -220,16 +224,21 @@ if [ -n "${REPLAY_CHECK:-}" ]; then
   # training's size and config (bench/replay_check.py, about a minute): a mode that fails turns
   # its graph off for the new runs of this command
   rc=(); for kv in ${SETS:-}; do rc+=(--set "$kv"); done
-  src=${RESUME_FROM:-${CONFIG_FROM:-}}; [ -n "$src" ] && rc+=(--config-from "$src")
+  src=${RESUME_FROM:-${CONFIG_FROM:-}}; seeds0=(${RESUME_FROMS:-})   # else the first run's seed
+  [ -z "$src" ] && [ -n "${seeds0[0]:-}" ] && [ "${seeds0[0]}" != "-" ] && src=${seeds0[0]}
+  [ -n "$src" ] && rc+=(--config-from "$src")
   pp=(${PRESET:-full}); [ -z "$src" ] && rc+=(--preset "${pp[0]}")
   rm -rf /tmp/bench/replay_check
-  timeout $(( $(left) < 240 ? $(left) : 240 )) python3 bench/replay_check.py --device $DEV \
+  ls=(); [ "${LOCKSTEP:-0}" -gt 0 ] && ls=(--lockstep $LOCKSTEP --chunk 2 --resume-every ${LOCKSTEP_RESUME:-100})
+  modes=(${REPLAY_MODES:-update collect})
+  cap=$(( 240 + ${LOCKSTEP:-0} * ${#modes[@]} ))
+  timeout $(( $(left) < cap ? $(left) : cap )) python3 bench/replay_check.py --device $DEV \
       --envs $ENVS --iterations ${REPLAY_ITERS:-4} --resume-at $(( (${REPLAY_ITERS:-4} + 1) / 2 )) \
-      --modes update collect \
+      --modes "${modes[@]}" "${ls[@]}" \
       --set sim.terrain.kind=\"$TERRAIN\" "${rc[@]}" --out /tmp/bench/replay_check \
       > /tmp/logs/replay_check.log 2>&1
   echo "replay_check exit $? ($(elapsed) s)" | tee -a "$SUM"
-  grep -a "^|\|^torch\|not sane" /tmp/logs/replay_check.log | tee -a "$SUM"
+  grep -a "^|\|^torch\|^In lockstep\|not sane" /tmp/logs/replay_check.log | tee -a "$SUM"
   python3 - /tmp/bench/replay_check/replay_check.json >> /tmp/train_sets 2>> "$SUM" <<'PY'
 import json, sys
 try:

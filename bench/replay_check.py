@@ -19,6 +19,19 @@ networks' outputs on the last rollout's observations; a mode passes where every 
 actions agree within ``--tol`` (absolute; actions are of order 1). First it checks that the
 physics is sane (robots standing, no NaN, feet in contact). Writes ``replay_check.json`` and
 ``.md`` under ``--out``.
+
+``--lockstep N`` then runs each mode's first learner and an eager one in lockstep over N
+iterations of a fresh Sim (``corridorpush.learn.replay.lockstep_check``): ``--chunk``
+iterations recorded, then replayed to the eager one and let go, so memory holds one chunk
+however long the check (at 4 096 envs some 0.5 GB of the Sim's outputs an iteration); with
+``--resume-every`` both save and go on in new runners that often, as a training's commands do.
+It stops at the first chunk whose actions part, and names the iteration. What it answers that
+the short check cannot: whether the graph stays the eager update through hundreds of updates
+(sessions 44-47: the graphed runs learned less per iteration than the eager ones)::
+
+    python bench/replay_check.py --device cuda:0 --envs 4096 --iterations 4 --resume-at 2 \
+        --modes update --lockstep 300 --chunk 2 --resume-every 100 \
+        --config-from corridorpush/policies/full.pt --out rc
 """
 
 from __future__ import annotations
@@ -26,12 +39,13 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import time
 
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from corridorpush.evaluation.report import write_result_files  # noqa: E402
-from corridorpush.learn.replay import network_outputs, replay_check  # noqa: E402
+from corridorpush.learn.replay import lockstep_check, network_outputs, replay_check  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from env_steps import sanity  # noqa: E402
@@ -56,6 +70,7 @@ def check_mode(mode: str, sim_cfg, train_cfg, args) -> dict:
 
     sim = Sim(sim_cfg, num_envs=args.envs, device=args.device, seed=0, validate_actions=False)
     res = replay_check(sim, make, args.iterations, args.resume_at)
+    long = lockstep(sim_cfg, make, args) if args.lockstep else None
     first, replayed = res["first"], res["replayed"]
     rec = record_diffs(res["history_first"], res["history_replayed"])
     obs = (first.alg.storage.actor_obs, first.alg.storage.critic_obs)
@@ -72,7 +87,28 @@ def check_mode(mode: str, sim_cfg, train_cfg, args) -> dict:
             "max_rel_record_diff": rec,
             "max_network_output_diff": net,
             "mean_step_reward": [h["mean_step_reward"] for h in res["history_first"]],
-            "passed": max(res["gap"]) <= args.tol}
+            "lockstep": long, "replay_passed": max(res["gap"]) <= args.tol,
+            "passed": max(res["gap"]) <= args.tol and (long is None or long["passed"])}
+
+
+def lockstep(sim_cfg, make, args) -> dict:
+    """The same learners over ``--lockstep`` iterations of a fresh Sim, ``--chunk`` at a time
+    (``corridorpush.learn.replay.lockstep_check``), resumed every ``--resume-every``."""
+    from corridorpush.sim import Sim
+    sim = Sim(sim_cfg, num_envs=args.envs, device=args.device, seed=0, validate_actions=False)
+    t0 = time.perf_counter()
+    res = lockstep_check(sim, make, args.lockstep, args.chunk, args.resume_every, args.tol)
+    seconds = time.perf_counter() - t0
+    gap, k = res["gap"], args.chunk
+    over = [i for i, g in enumerate(gap) if g > args.tol]
+    hist = res["history_first"]
+    return {"iterations": res["iterations"], "chunk": k, "resume_every": args.resume_every,
+            "resumes": res["resumes"], "stopped": res["stopped"], "seconds": seconds,
+            "gap": gap, "max_gap": max(gap),
+            "first_iteration_over_tol": None if not over else over[0] + 1,
+            "max_rel_record_diff": record_diffs(hist, res["history_replayed"]),
+            "mean_step_reward": [hist[0]["mean_step_reward"], hist[-1]["mean_step_reward"]],
+            "passed": not over}
 
 
 def where(first: dict | None) -> str:
@@ -93,6 +129,14 @@ def main(argv=None) -> int:
     p.add_argument("--resume-at", type=int, default=None,
                    help="every learner saves a checkpoint at this iteration and goes on in a "
                         "new runner loaded from it (its graphs captured anew)")
+    p.add_argument("--lockstep", type=int, default=0, metavar="N",
+                   help="also run each mode's learners in lockstep over N iterations of a "
+                        "fresh Sim, a chunk at a time (memory for one chunk; 0: not)")
+    p.add_argument("--chunk", type=int, default=2,
+                   help="iterations recorded, then replayed, at a time in --lockstep")
+    p.add_argument("--resume-every", type=int, default=None,
+                   help="in --lockstep, both learners save and go on in new runners every "
+                        "this many iterations (a multiple of --chunk)")
     p.add_argument("--tol", type=float, default=1e-4,
                    help="largest action gap [action units] a mode passes with")
     p.add_argument("--out", default=None)
@@ -100,6 +144,13 @@ def main(argv=None) -> int:
     if args.envs < 1 or args.iterations < 1 or not args.tol > 0:
         raise SystemExit(f"--envs {args.envs}, --iterations {args.iterations}, --tol "
                          f"{args.tol}: allowed --envs >= 1, --iterations >= 1, --tol > 0")
+    if args.lockstep < 0 or args.chunk < 1:
+        raise SystemExit(f"--lockstep {args.lockstep}, --chunk {args.chunk}: allowed "
+                         "--lockstep >= 0, --chunk >= 1")
+    if args.resume_every is not None and (args.resume_every < args.chunk
+                                          or args.resume_every % args.chunk):
+        raise SystemExit(f"--resume-every {args.resume_every}: allowed a multiple of --chunk "
+                         f"{args.chunk}")
     if args.resume_at is not None and not 1 <= args.resume_at < args.iterations:
         raise SystemExit(f"--resume-at {args.resume_at}: allowed range [1, "
                          f"{args.iterations - 1}] (below --iterations {args.iterations})")
@@ -130,7 +181,22 @@ def main(argv=None) -> int:
         lines.append(f"| {m} | {r['graphs_captured']} | {gaps} | {max(r['control_gap']):.1e} | "
                      f"{max(r['max_rel_record_diff'].values()):.1e} | "
                      f"{r['max_network_output_diff']:.1e} | {where(r['first_gap_over_tol'])} | "
-                     f"{'yes' if r['passed'] else 'NO'} |")
+                     f"{'yes' if r['replay_passed'] else 'NO'} |")
+    longs = {m: r["lockstep"] for m, r in modes.items() if r["lockstep"]}
+    if longs:
+        lines += ["", f"In lockstep ({args.chunk} iterations recorded, then replayed, at a time"
+                  + (f"; both resumed in new runners every {args.resume_every}"
+                     if args.resume_every else "") + "):", "",
+                  "| mode | iterations | resumes | largest gap | first iteration > tol | "
+                  "records (rel.) | step reward first -> last | s | passed |",
+                  "|---|---:|---:|---:|---:|---:|---|---:|---|"]
+        for m, q in longs.items():
+            w = q["mean_step_reward"]
+            lines.append(f"| {m} | {q['iterations']} | {q['resumes']} | {q['max_gap']:.1e} | "
+                         f"{q['first_iteration_over_tol'] or '-'} | "
+                         f"{max(q['max_rel_record_diff'].values()):.1e} | "
+                         f"{w[0]:.3f} -> {w[1]:.3f} | {q['seconds']:.0f} | "
+                         f"{'yes' if q['passed'] else 'NO'} |")
     text = "\n".join(lines) + "\n"
     print(text, flush=True)
     if args.out:

@@ -10,7 +10,7 @@ import torch
 
 import corridorpush as cp
 from corridorpush.config import TrainConfig
-from corridorpush.learn.replay import replay_check
+from corridorpush.learn.replay import lockstep_check, replay_check
 from corridorpush.learn.runner import OnPolicyRunner
 from corridorpush.learn.toy import TOY_CAT_P_MAX, PointMassCorridor, ToyConfig
 
@@ -113,6 +113,37 @@ def test_eager_learner_on_a_replay_of_the_static_rollouts_sim_chooses_its_action
         eager.env.reset()
     with pytest.raises(ValueError, match="iterations = 0; allowed range"):
         replay_check(sim, make, 0)
+
+
+def test_lockstep_check_holds_one_chunk_and_resumes_both_learners():
+    """lockstep_check: the static learner and an eager one on a replay of it, a chunk at a
+    time with the recording let go after each, new runners every two chunks: the same actions
+    and weights to the bit; each learner keeps its own RNG stream though they alternate."""
+    cfg = cp.SimConfig()
+    cfg.terrain.kind = "flat"
+    sim = cp.Sim(cfg, num_envs=4, device="cpu", seed=0, validate_actions=False)
+
+    def make(env, first: bool) -> OnPolicyRunner:
+        tc = TrainConfig(actor_hidden_dims=(32, 32), critic_hidden_dims=(32, 32),
+                         num_steps_per_env=3, num_mini_batches=2, seed=0, graph_collect=first,
+                         graph_update=first)
+        return OnPolicyRunner(env, tc, sim_cfg=cfg, verbose=False, tensorboard=False)
+
+    res = lockstep_check(sim, make, 5, chunk=1, resume_every=2)
+    static, eager = res["first"], res["replayed"]
+    assert static.static is not None and eager.static is None and static.iteration == 5
+    assert res["gap"] == [0.0] * 5 and res["resumes"] == 2 and not res["stopped"]
+    assert same(records(res["history_first"]), records(res["history_replayed"]))
+    for p, q in zip(static.alg.params, eager.alg.params, strict=True):
+        assert torch.equal(p, q)
+    rec = static.env
+    assert rec.dropped == 15 and rec.outputs == [] and eager.env.steps == 15
+    with pytest.raises(IndexError, match=r"step 16 asked of a recording of 15 steps \(15 let go"):
+        eager.env.step(torch.zeros(4, 12))
+    with pytest.raises(ValueError, match="resume_every = 3; allowed: a multiple of chunk = 2"):
+        lockstep_check(sim, make, 4, chunk=2, resume_every=3)
+    with pytest.raises(ValueError, match="iterations = 0, chunk = 1"):
+        lockstep_check(sim, make, 0, chunk=1)
 
 
 def test_static_rollout_launches_a_handful_of_operators_a_step(tmp_path):

@@ -17,7 +17,10 @@ column, 2e-4 apart after 2 iterations of 4 envs). So:
   the second sees exactly the first one's inputs, so the same learner code chooses the same
   actions at every step, through every update. Where the first is graphed and the second eager,
   a graph that reads stale memory (an old observation, a freed buffer, a value baked in at its
-  capture) chooses other actions from the step after; rounding alone drifts slowly.
+  capture) chooses other actions from the step after; rounding alone drifts slowly;
+* :func:`lockstep_check` does the same over hundreds of iterations in the memory of a few: the
+  two learners take turns, a chunk of iterations at a time, and the recording of each chunk is
+  let go once replayed (each learner keeps its own RNG stream across the turns).
 
 What this cannot see is the env's own stream ordering (the recorded outputs are what the learner
 read): ``tests/test_gpu.py`` checks that separately.
@@ -31,6 +34,7 @@ from pathlib import Path
 import torch
 
 from ..env import Observation, StepResult
+from .checkpoint import rng_state, set_rng_state
 
 
 def clone(x):
@@ -57,6 +61,9 @@ class Recorder:
         self.resets: list[Observation] = []
         self.outputs: list[StepResult] = []
         self.actions: list[torch.Tensor] = []
+        self.dropped = 0
+        """Steps recorded and then let go (:meth:`drop`): ``outputs[i]`` is step
+        ``dropped + i``."""
 
     def __getattr__(self, name):
         if name == "env":            # not set yet (a copy being made): no recursion
@@ -74,6 +81,12 @@ class Recorder:
         self.outputs.append(clone(out))
         return out
 
+    def drop(self) -> None:
+        """Let the recorded steps go (a replay has taken them): memory for one chunk only."""
+        self.dropped += len(self.outputs)
+        self.outputs.clear()
+        self.actions.clear()
+
 
 class Replay:
     """A VecEnv that hands back ``rec``'s resets and step outputs in order (fresh copies) and
@@ -86,6 +99,8 @@ class Replay:
         self.cost_names, self.device = tuple(env.cost_names), env.device
         self._rec = rec
         self.actions: list[torch.Tensor] = []
+        """The actions of the steps since the last :meth:`Recorder.drop` of ``rec``."""
+        self.steps = 0
         self._resets = 0
 
     def reset(self) -> Observation:
@@ -97,12 +112,15 @@ class Replay:
         return obs
 
     def step(self, actions: torch.Tensor) -> StepResult:
-        i = len(self.actions)
-        if i >= len(self._rec.outputs):
-            raise IndexError(f"Replay: step {i + 1} asked of a recording of "
-                             f"{len(self._rec.outputs)} steps")
+        rec = self._rec
+        i = self.steps - rec.dropped
+        if not 0 <= i < len(rec.outputs):
+            raise IndexError(f"Replay: step {self.steps + 1} asked of a recording of "
+                             f"{rec.dropped + len(rec.outputs)} steps"
+                             + (f" ({rec.dropped} let go)" if rec.dropped else ""))
         self.actions.append(clone(actions))
-        return clone(self._rec.outputs[i])
+        self.steps += 1
+        return clone(rec.outputs[i])
 
     def state_dict(self) -> dict:
         return {}
@@ -178,3 +196,59 @@ def replay_check(env, make_runner, iterations: int, resume_at: int | None = None
     out["gap"] = action_gaps(rec.actions, replayed, k)
     out["control_gap"] = action_gaps(replayed, runs["control"][0].env.actions, k)
     return out
+
+
+def lockstep_check(env, make_runner, iterations: int, chunk: int = 2,
+                   resume_every: int | None = None, tol: float | None = None) -> dict:
+    """:func:`replay_check` over a long run in bounded memory. ``make_runner(Recorder of env,
+    first=True)`` trains ``chunk`` iterations, then ``make_runner(Replay of it, first=False)``
+    the same ``chunk`` on their replay; the two runs' actions are compared, the recording is let
+    go (:meth:`Recorder.drop`), and so on for ``iterations``: memory holds one chunk of the
+    env's outputs however long the check. With ``resume_every`` (a multiple of ``chunk``) both
+    learners save a checkpoint every that many iterations and go on in new runners loaded from
+    it, as the commands of a long training do. With ``tol`` it stops after the first chunk with
+    a gap over it (the two runs have parted; later gaps say no more).
+
+    Returns the last runners (``first``, ``replayed``), their records (``history_*``), per
+    iteration the largest action gap (``gap``), the iterations done (``iterations``), the
+    resumes made (``resumes``) and whether it stopped before ``iterations`` (``stopped``)."""
+    if iterations < 1 or chunk < 1:
+        raise ValueError(f"lockstep_check: iterations = {iterations}, chunk = {chunk}; "
+                         "allowed range [1, inf) for both")
+    if resume_every is not None and (resume_every < chunk or resume_every % chunk):
+        raise ValueError(f"lockstep_check: resume_every = {resume_every}; allowed: a multiple "
+                         f"of chunk = {chunk}")
+    rec = Recorder(env)
+    rep = Replay(rec)
+    runners, rng = [], []        # each learner keeps its own torch / numpy / python RNG stream
+    for e, first in ((rec, True), (rep, False)):
+        runners.append(make_runner(e, first))      # seeds the global RNGs
+        rng.append(rng_state())
+    hist: list[list[dict]] = [[], []]
+    gap: list[float] = []
+    done = resumes = 0
+    k = runners[0].cfg.num_steps_per_env
+    with tempfile.TemporaryDirectory() as tmp:
+        while done < iterations:
+            if resume_every and done and done % resume_every == 0:
+                for j, (r, e) in enumerate(zip(runners, (rec, rep), strict=True)):
+                    set_rng_state(rng[j])
+                    path = r.save(Path(tmp) / f"learner{j}.pt")
+                    runners[j] = make_runner(e, j == 0)
+                    runners[j].load(path)              # restores the saved RNG state
+                    rng[j] = rng_state()
+                resumes += 1
+            n = min(chunk, iterations - done)
+            for j, r in enumerate(runners):
+                set_rng_state(rng[j])
+                hist[j] += r.learn(n)
+                rng[j] = rng_state()
+            gap += action_gaps(rec.actions, rep.actions, k)
+            rec.drop()
+            rep.actions.clear()
+            done += n
+            if tol is not None and max(gap[-n:]) > tol:
+                break
+    return {"first": runners[0], "replayed": runners[1], "history_first": hist[0],
+            "history_replayed": hist[1], "gap": gap, "iterations": done, "resumes": resumes,
+            "stopped": done < iterations}
