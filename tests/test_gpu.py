@@ -196,3 +196,19 @@ def test_graph_collect_replays_the_eager_rollout(tmp_path):
     for a, b in zip(*outs, strict=True):
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
     assert torch.isfinite(sim.state.base_pos).all()
+
+
+def test_graph_update_stays_the_eager_update_in_lockstep():
+    """lockstep_check on CUDA (4 envs, 6 iterations of 8 steps, 2 at a time, both learners
+    resumed in new runners after 4): the graphed update and an eager learner on the replay of
+    its Sim choose the same actions through every chunk, three captures and a resume."""
+    from corridorpush.learn.replay import lockstep_check
+    cfg = _cfg()
+    sim = cp.Sim(cfg, num_envs=4, device="cuda:0", seed=0)
+    res = lockstep_check(sim, lambda env, first: _cuda_runner(env, False, sim_cfg=cfg,
+                                                              graph_update=first),
+                         6, chunk=2, resume_every=4, tol=1e-5)
+    assert res["first"].alg.graph_captured and not res["replayed"].alg.graph_captured
+    assert res["iterations"] == 6 and res["resumes"] == 1 and not res["stopped"]
+    assert max(res["gap"]) < 1e-5, res["gap"]
+    assert res["first"].env.dropped == 48 and res["replayed"].env.steps == 48
