@@ -239,6 +239,7 @@ if [ -n "${REPLAY_CHECK:-}" ]; then
       > /tmp/logs/replay_check.log 2>&1
   echo "replay_check exit $? ($(elapsed) s)" | tee -a "$SUM"
   grep -a "^|\|^torch\|^In lockstep\|not sane" /tmp/logs/replay_check.log | tee -a "$SUM"
+  grep -a "^lockstep:" /tmp/logs/replay_check.log | tail -n 1 | tee -a "$SUM"   # after a timeout too
   python3 - /tmp/bench/replay_check/replay_check.json >> /tmp/train_sets 2>> "$SUM" <<'PY'
 import json, sys
 try:

@@ -23,7 +23,7 @@ physics is sane (robots standing, no NaN, feet in contact). Writes ``replay_chec
 ``--lockstep N`` then runs each mode's first learner and an eager one in lockstep over N
 iterations of a fresh Sim (``corridorpush.learn.replay.lockstep_check``): ``--chunk``
 iterations recorded, then replayed to the eager one and let go, so memory holds one chunk
-however long the check (at 4 096 envs some 0.5 GB of the Sim's outputs an iteration); with
+however long the check (at 4 096 envs some 0.35 GB of the Sim's outputs an iteration); with
 ``--resume-every`` both save and go on in new runners that often, as a training's commands do.
 It stops at the first chunk whose actions part, and names the iteration. What it answers that
 the short check cannot: whether the graph stays the eager update through hundreds of updates
@@ -97,7 +97,13 @@ def lockstep(sim_cfg, make, args) -> dict:
     from corridorpush.sim import Sim
     sim = Sim(sim_cfg, num_envs=args.envs, device=args.device, seed=0, validate_actions=False)
     t0 = time.perf_counter()
-    res = lockstep_check(sim, make, args.lockstep, args.chunk, args.resume_every, args.tol)
+
+    def progress(done: int, gap: list[float]) -> None:
+        if done % 20 < args.chunk or done == args.lockstep or gap[-1] > args.tol:
+            print(f"lockstep: {done}/{args.lockstep} iterations, largest gap {max(gap):.1e} "
+                  f"(last {gap[-1]:.1e}), {time.perf_counter() - t0:.0f} s", flush=True)
+    res = lockstep_check(sim, make, args.lockstep, args.chunk, args.resume_every, args.tol,
+                         progress)
     seconds = time.perf_counter() - t0
     gap, k = res["gap"], args.chunk
     over = [i for i, g in enumerate(gap) if g > args.tol]

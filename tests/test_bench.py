@@ -166,7 +166,7 @@ def test_graph_train_check_cpu(tmp_path, monkeypatch):
         mod.main(["--device", "cpu", "--resume-iterations", "-1"])
 
 
-def test_replay_check_cpu(tmp_path, monkeypatch):
+def test_replay_check_cpu(tmp_path, monkeypatch, capsys):
     """bench/replay_check.py on CPU (4 envs, iterations of 4 steps): the eager and the graphed
     modes choose the first learner's actions to the bit through a checkpoint and a new runner;
     a replay handed out one step late (a stale read) fails the check at its first stale step."""
@@ -190,6 +190,7 @@ def test_replay_check_cpu(tmp_path, monkeypatch):
         assert ls["passed"] and ls["gap"] == [0.0] * 4 and ls["resumes"] == 1
         assert ls["iterations"] == 4 and not ls["stopped"]
     assert "In lockstep" in (tmp_path / "replay_check.md").read_text()
+    assert "lockstep: 4/4 iterations, largest gap 0.0e+00" in capsys.readouterr().out
     from corridorpush.learn import replay
     step = replay.Replay.step
 

@@ -129,7 +129,10 @@ def test_lockstep_check_holds_one_chunk_and_resumes_both_learners():
                          graph_update=first)
         return OnPolicyRunner(env, tc, sim_cfg=cfg, verbose=False, tensorboard=False)
 
-    res = lockstep_check(sim, make, 5, chunk=1, resume_every=2)
+    calls = []
+    res = lockstep_check(sim, make, 5, chunk=1, resume_every=2,
+                         progress=lambda done, gap: calls.append((done, len(gap))))
+    assert calls == [(i, i) for i in range(1, 6)]
     static, eager = res["first"], res["replayed"]
     assert static.static is not None and eager.static is None and static.iteration == 5
     assert res["gap"] == [0.0] * 5 and res["resumes"] == 2 and not res["stopped"]

@@ -199,7 +199,8 @@ def replay_check(env, make_runner, iterations: int, resume_at: int | None = None
 
 
 def lockstep_check(env, make_runner, iterations: int, chunk: int = 2,
-                   resume_every: int | None = None, tol: float | None = None) -> dict:
+                   resume_every: int | None = None, tol: float | None = None,
+                   progress=None) -> dict:
     """:func:`replay_check` over a long run in bounded memory. ``make_runner(Recorder of env,
     first=True)`` trains ``chunk`` iterations, then ``make_runner(Replay of it, first=False)``
     the same ``chunk`` on their replay; the two runs' actions are compared, the recording is let
@@ -207,7 +208,8 @@ def lockstep_check(env, make_runner, iterations: int, chunk: int = 2,
     env's outputs however long the check. With ``resume_every`` (a multiple of ``chunk``) both
     learners save a checkpoint every that many iterations and go on in new runners loaded from
     it, as the commands of a long training do. With ``tol`` it stops after the first chunk with
-    a gap over it (the two runs have parted; later gaps say no more).
+    a gap over it (the two runs have parted; later gaps say no more). ``progress(iterations
+    done, gaps so far)`` is called after every chunk (a log that outlives a timeout).
 
     Returns the last runners (``first``, ``replayed``), their records (``history_*``), per
     iteration the largest action gap (``gap``), the iterations done (``iterations``), the
@@ -247,6 +249,8 @@ def lockstep_check(env, make_runner, iterations: int, chunk: int = 2,
             rec.drop()
             rep.actions.clear()
             done += n
+            if progress is not None:
+                progress(done, gap)
             if tol is not None and max(gap[-n:]) > tol:
                 break
     return {"first": runners[0], "replayed": runners[1], "history_first": hist[0],
