@@ -105,10 +105,11 @@ def lockstep(sim_cfg, make, args) -> dict:
     res = lockstep_check(sim, make, args.lockstep, args.chunk, args.resume_every, args.tol,
                          progress)
     seconds = time.perf_counter() - t0
-    gap, k = res["gap"], args.chunk
+    gap = res["gap"]
     over = [i for i, g in enumerate(gap) if g > args.tol]
     hist = res["history_first"]
-    return {"iterations": res["iterations"], "chunk": k, "resume_every": args.resume_every,
+    return {"iterations": res["iterations"], "chunk": args.chunk,
+            "resume_every": args.resume_every,
             "resumes": res["resumes"], "stopped": res["stopped"], "seconds": seconds,
             "gap": gap, "max_gap": max(gap),
             "first_iteration_over_tol": None if not over else over[0] + 1,

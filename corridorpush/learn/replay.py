@@ -152,15 +152,22 @@ def network_outputs(runner, actor_obs: torch.Tensor, critic_obs: torch.Tensor) -
                 runner.cost_critic(critic_obs))
 
 
+def _resumed(runner, make_runner, env, first: bool, path):
+    """``runner``'s checkpoint at ``path``, loaded by a new runner (its graphs captured anew),
+    as a resumed command does."""
+    runner.save(path)
+    r = make_runner(env, first)
+    r.load(path)
+    return r
+
+
 def _train(make_runner, env, first: bool, iterations: int, resume_at: int | None, path):
     """``iterations`` of a new runner on ``env``; with ``resume_at``, a checkpoint at that
-    iteration and the rest in another new runner that loads it (its graphs captured anew)."""
+    iteration and the rest in another new runner that loads it."""
     r = make_runner(env, first)
     hist = r.learn(resume_at or iterations)
     if resume_at:
-        r.save(path)
-        r = make_runner(env, first)
-        r.load(path)
+        r = _resumed(r, make_runner, env, first, path)
         hist += r.learn(iterations - resume_at)
     return r, hist
 
@@ -234,10 +241,8 @@ def lockstep_check(env, make_runner, iterations: int, chunk: int = 2,
         while done < iterations:
             if resume_every and done and done % resume_every == 0:
                 for j, (r, e) in enumerate(zip(runners, (rec, rep), strict=True)):
-                    set_rng_state(rng[j])
-                    path = r.save(Path(tmp) / f"learner{j}.pt")
-                    runners[j] = make_runner(e, j == 0)
-                    runners[j].load(path)              # restores the saved RNG state
+                    set_rng_state(rng[j])             # saved, then restored by the load
+                    runners[j] = _resumed(r, make_runner, e, j == 0, Path(tmp) / f"{j}.pt")
                     rng[j] = rng_state()
                 resumes += 1
             n = min(chunk, iterations - done)
