@@ -55,8 +55,9 @@
 #                     new runs (REPLAY_ITERS=4 iterations a mode, at least 2; REPLAY_MODES="update
 #                     collect"); LOCKSTEP=300 also runs each mode in lockstep with an eager
 #                     learner over 300 iterations of a fresh Sim, 2 recorded and replayed at a
-#                     time, both resumed in new runners every LOCKSTEP_RESUME=100 (about 0.6 s
-#                     an iteration at 4 096 envs, estimated)
+#                     time, both resumed in new runners every LOCKSTEP_RESUME=100 and writing
+#                     their checkpoints every train.save_interval (50) as a training does (0.59 s
+#                     an iteration at 4 096 envs on an H200, session 48, without the writes)
 #   EVAL="full noc"   Table XI for these runs (216 trials per cell), PLAY=1 the missions (Full)
 #   PACK_CACHE=1      bring Warp's kernel cache back in parts (carry them as .warpcache_a, ... next time,
 #                     in staging calls that run bench/stage_carry.sh)

@@ -15,8 +15,11 @@ first learner eager too: the method's own check). The config is the one ``corrid
 would use (the preset, or ``--config-from``'s checkpoint, with ``--set`` overrides), TF32 as it
 says. Per mode and iteration it reports the largest action gap to the first learner (and the
 control's), how far the records (losses, learning rate, rewards) lie apart, and the trained
-networks' outputs on the last rollout's observations; a mode passes where every iteration's
-actions agree within ``--tol`` (absolute; actions are of order 1). First it checks that the
+networks' outputs on the last rollout's observations, and the Sim's echo: how far the action
+each recorded observation says the Sim applied lies from the one the first learner gave it
+(``replay.sim_action_echo``: a stale read between torch and Warp, which a replay cannot see). A
+mode passes where every iteration's actions and echoes agree within ``--tol`` (absolute;
+actions are of order 1). First it checks that the
 physics is sane (robots standing, no NaN, feet in contact). Writes ``replay_check.json`` and
 ``.md`` under ``--out``.
 
@@ -39,13 +42,16 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from corridorpush.evaluation.report import write_result_files  # noqa: E402
-from corridorpush.learn.replay import lockstep_check, network_outputs, replay_check  # noqa: E402
+from corridorpush.learn.replay import (lockstep_check, network_outputs, replay_check,  # noqa: E402
+                                       sim_action_echo)
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from env_steps import sanity  # noqa: E402
@@ -56,21 +62,39 @@ from update_bench import device_name  # noqa: E402
 MODES = {"eager": (False, False), "update": (True, False), "collect": (True, True)}
 
 
-def check_mode(mode: str, sim_cfg, train_cfg, args) -> dict:
+def runner_factory(sim_cfg, train_cfg, mode: str, run_root=None, save_interval: int = 0):
+    """``make(env, first)`` for the checks: ``first`` is the mode's learner, else eager. With
+    ``run_root`` each writes into its own run folder there (``first`` / ``replayed``) as a
+    training does, its checkpoints every ``save_interval`` iterations; else no files."""
     from corridorpush.learn.runner import OnPolicyRunner
-    from corridorpush.sim import Sim
     graph_update, graph_collect = MODES[mode]
 
     def make(env, first: bool) -> OnPolicyRunner:
-        cfg = train_cfg.from_dict({**train_cfg.to_dict(), "save_interval": 10 ** 6,
+        files = run_root is not None and save_interval > 0
+        every = save_interval if files else 10 ** 6
+        cfg = train_cfg.from_dict({**train_cfg.to_dict(), "save_interval": every,
                                    "graph_update": graph_update and first,
                                    "graph_collect": graph_collect and first})
-        return OnPolicyRunner(env, cfg, None, sim_cfg=sim_cfg, verbose=False,
+        run_dir = Path(run_root) / ("first" if first else "replayed") if files else None
+        return OnPolicyRunner(env, cfg, run_dir, sim_cfg=sim_cfg, verbose=False,
                               tensorboard=False)
+    return make
 
+
+def check_mode(mode: str, sim_cfg, train_cfg, args) -> dict:
+    from corridorpush.sim import Sim
+    graph_update, graph_collect = MODES[mode]
     sim = Sim(sim_cfg, num_envs=args.envs, device=args.device, seed=0, validate_actions=False)
-    res = replay_check(sim, make, args.iterations, args.resume_at)
-    long = lockstep(sim_cfg, make, args) if args.lockstep else None
+    res = replay_check(sim, runner_factory(sim_cfg, train_cfg, mode), args.iterations,
+                       args.resume_at, echo=sim_action_echo)
+    long = None
+    if args.lockstep:
+        with tempfile.TemporaryDirectory() as tmp:   # the runs' folders, as a training writes
+            long = lockstep(sim_cfg, runner_factory(sim_cfg, train_cfg, mode, tmp,
+                                                    args.save_interval), args)
+            long["checkpoints_written"] = {       # model_<it>.pt each runner's folder holds
+                side: len(list((Path(tmp) / side).glob("model_[0-9]*.pt")))
+                for side in ("first", "replayed")}
     first, replayed = res["first"], res["replayed"]
     rec = record_diffs(res["history_first"], res["history_replayed"])
     obs = (first.alg.storage.actor_obs, first.alg.storage.critic_obs)
@@ -87,8 +111,10 @@ def check_mode(mode: str, sim_cfg, train_cfg, args) -> dict:
             "max_rel_record_diff": rec,
             "max_network_output_diff": net,
             "mean_step_reward": [h["mean_step_reward"] for h in res["history_first"]],
-            "lockstep": long, "replay_passed": max(res["gap"]) <= args.tol,
-            "passed": max(res["gap"]) <= args.tol and (long is None or long["passed"])}
+            "echo_gap": res["echo_gap"],
+            "lockstep": long, "replay_passed": max(res["gap"] + res["echo_gap"]) <= args.tol,
+            "passed": (max(res["gap"] + res["echo_gap"]) <= args.tol
+                       and (long is None or long["passed"]))}
 
 
 def lockstep(sim_cfg, make, args) -> dict:
@@ -103,15 +129,15 @@ def lockstep(sim_cfg, make, args) -> dict:
             print(f"lockstep: {done}/{args.lockstep} iterations, largest gap {max(gap):.1e} "
                   f"(last {gap[-1]:.1e}), {time.perf_counter() - t0:.0f} s", flush=True)
     res = lockstep_check(sim, make, args.lockstep, args.chunk, args.resume_every, args.tol,
-                         progress)
+                         progress, echo=sim_action_echo)
     seconds = time.perf_counter() - t0
-    gap = res["gap"]
-    over = [i for i, g in enumerate(gap) if g > args.tol]
+    gap, echo = res["gap"], res["echo_gap"]
+    over = [i for i, (g, e) in enumerate(zip(gap, echo, strict=True)) if max(g, e) > args.tol]
     hist = res["history_first"]
     return {"iterations": res["iterations"], "chunk": args.chunk,
-            "resume_every": args.resume_every,
+            "resume_every": args.resume_every, "save_interval": args.save_interval,
             "resumes": res["resumes"], "stopped": res["stopped"], "seconds": seconds,
-            "gap": gap, "max_gap": max(gap),
+            "gap": gap, "max_gap": max(gap), "echo_gap": echo, "max_echo_gap": max(echo),
             "first_iteration_over_tol": None if not over else over[0] + 1,
             "max_rel_record_diff": record_diffs(hist, res["history_replayed"]),
             "mean_step_reward": [hist[0]["mean_step_reward"], hist[-1]["mean_step_reward"]],
@@ -144,6 +170,10 @@ def main(argv=None) -> int:
     p.add_argument("--resume-every", type=int, default=None,
                    help="in --lockstep, both learners save and go on in new runners every "
                         "this many iterations (a multiple of --chunk)")
+    p.add_argument("--save-interval", type=int, default=None, metavar="N",
+                   help="in --lockstep, both learners write their run folder (progress, "
+                        "model_<it>.pt, model_latest.pt) every N iterations, as a training "
+                        "does (default: the config's train.save_interval; 0: no files)")
     p.add_argument("--tol", type=float, default=1e-4,
                    help="largest action gap [action units] a mode passes with")
     p.add_argument("--out", default=None)
@@ -161,7 +191,11 @@ def main(argv=None) -> int:
     if args.resume_at is not None and not 1 <= args.resume_at < args.iterations:
         raise SystemExit(f"--resume-at {args.resume_at}: allowed range [1, "
                          f"{args.iterations - 1}] (below --iterations {args.iterations})")
+    if args.save_interval is not None and args.save_interval < 0:
+        raise SystemExit(f"--save-interval {args.save_interval}: allowed >= 0 (0: no files)")
     sim_cfg, train_cfg, _ = train_configs(args)
+    if args.save_interval is None:
+        args.save_interval = train_cfg.save_interval
     from corridorpush.sim import Sim
     sane = sanity(Sim(sim_cfg, num_envs=min(args.envs, 256), device=args.device, seed=0,
                       validate_actions=False))
@@ -181,11 +215,13 @@ def main(argv=None) -> int:
              + f"; TF32 {'on' if train_cfg.tf32 else 'off'}; "
              f"sanity: {sane['standing_share']:.0%} standing, {sane['contacts_per_env']:.1f} "
              "contacts an env", "",
-             "| mode | captured | action gap by iteration | control gap | records (rel.) | "
-             "networks | first gap > tol | passed |", "|---|---|---|---|---:|---:|---|---|"]
+             "| mode | captured | action gap by iteration | control gap | Sim's echo | "
+             "records (rel.) | networks | first gap > tol | passed |",
+             "|---|---|---|---|---:|---:|---:|---|---|"]
     for m, r in modes.items():
         gaps = " ".join(f"{g:.1e}" for g in r["gap"])
         lines.append(f"| {m} | {r['graphs_captured']} | {gaps} | {max(r['control_gap']):.1e} | "
+                     f"{max(r['echo_gap']):.1e} | "
                      f"{max(r['max_rel_record_diff'].values()):.1e} | "
                      f"{r['max_network_output_diff']:.1e} | {where(r['first_gap_over_tol'])} | "
                      f"{'yes' if r['replay_passed'] else 'NO'} |")
@@ -193,13 +229,16 @@ def main(argv=None) -> int:
     if longs:
         lines += ["", f"In lockstep ({args.chunk} iterations recorded, then replayed, at a time"
                   + (f"; both resumed in new runners every {args.resume_every}"
-                     if args.resume_every else "") + "):", "",
-                  "| mode | iterations | resumes | largest gap | first iteration > tol | "
-                  "records (rel.) | step reward first -> last | s | passed |",
-                  "|---|---:|---:|---:|---:|---:|---|---:|---|"]
+                     if args.resume_every else "")
+                  + (f"; both write their run folders, checkpoints every {args.save_interval}"
+                     if args.save_interval else "") + "):", "",
+                  "| mode | iterations | resumes | largest gap | Sim's echo | "
+                  "first iteration > tol | records (rel.) | step reward first -> last | s | "
+                  "passed |", "|---|---:|---:|---:|---:|---:|---:|---|---:|---|"]
         for m, q in longs.items():
             w = q["mean_step_reward"]
             lines.append(f"| {m} | {q['iterations']} | {q['resumes']} | {q['max_gap']:.1e} | "
+                         f"{q['max_echo_gap']:.1e} | "
                          f"{q['first_iteration_over_tol'] or '-'} | "
                          f"{max(q['max_rel_record_diff'].values()):.1e} | "
                          f"{w[0]:.3f} -> {w[1]:.3f} | {q['seconds']:.0f} | "

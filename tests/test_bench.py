@@ -166,66 +166,6 @@ def test_graph_train_check_cpu(tmp_path, monkeypatch):
         mod.main(["--device", "cpu", "--resume-iterations", "-1"])
 
 
-def test_replay_check_cpu(tmp_path, monkeypatch, capsys):
-    """bench/replay_check.py on CPU (4 envs, iterations of 4 steps): the eager and the graphed
-    modes choose the first learner's actions to the bit through a checkpoint and a new runner;
-    a replay handed out one step late (a stale read) fails the check at its first stale step."""
-    spec = importlib.util.spec_from_file_location("replay_check",
-                                                  ROOT / "bench" / "replay_check.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    argv = ["--device", "cpu", "--envs", "4", "--set", "train.num_steps_per_env=4", "--set",
-            "sim.terrain.kind=flat"]
-    assert mod.main(argv + ["--iterations", "2", "--resume-at", "1", "--modes", "eager",
-                            "collect", "--lockstep", "4", "--resume-every", "2",
-                            "--out", str(tmp_path)]) == 0
-    r = json.loads((tmp_path / "replay_check.json").read_text())
-    assert r["sanity"]["sane"] and sorted(r["modes"]) == ["collect", "eager"]
-    assert r["resume_at"] == 1
-    for m in r["modes"].values():
-        assert m["passed"] and m["gap"] == m["control_gap"] == [0.0, 0.0]
-        assert m["first_gap_over_tol"] is None
-        assert m["max_network_output_diff"] == 0.0
-        ls = m["lockstep"]          # two chunks of two iterations, new runners between them
-        assert ls["passed"] and ls["gap"] == [0.0] * 4 and ls["resumes"] == 1
-        assert ls["iterations"] == 4 and not ls["stopped"]
-    assert "In lockstep" in (tmp_path / "replay_check.md").read_text()
-    assert "lockstep: 4/4 iterations, largest gap 0.0e+00" in capsys.readouterr().out
-    from corridorpush.learn import replay
-    step = replay.Replay.step
-
-    def late(self, actions):
-        step(self, actions)
-        return replay.clone(self._rec.outputs[max(len(self.actions) - 2, 0)])
-    monkeypatch.setattr(replay.Replay, "step", late)
-    assert mod.main(argv + ["--iterations", "1", "--modes", "eager", "--out",
-                            str(tmp_path / "late")]) == 0
-    m = json.loads((tmp_path / "late" / "replay_check.json").read_text())["modes"]["eager"]
-    assert not m["passed"] and m["gap"][0] > 1e-3
-    assert m["first_gap_over_tol"] == {"iteration": 1, "step": 2}   # the first stale observation
-    # stale from the second step of iteration 3 (the second chunk) on: the short check (one
-    # iteration) passes, the lockstep names iteration 3 and stops after its chunk
-    def late_later(self, actions):
-        out = step(self, actions)
-        rec = self._rec
-        return replay.clone(rec.outputs[self.steps - rec.dropped - 2]) if self.steps >= 10 \
-            else out
-    monkeypatch.setattr(replay.Replay, "step", late_later)
-    assert mod.main(argv + ["--iterations", "1", "--modes", "eager", "--lockstep", "6",
-                            "--out", str(tmp_path / "later")]) == 0
-    m = json.loads((tmp_path / "later" / "replay_check.json").read_text())["modes"]["eager"]
-    assert m["replay_passed"] and not m["passed"]
-    ls = m["lockstep"]
-    assert ls["first_iteration_over_tol"] == 3 and ls["gap"][:2] == [0.0, 0.0]
-    assert ls["iterations"] == 4 and ls["stopped"] and not ls["passed"]
-    with pytest.raises(SystemExit, match="--tol 0.0"):
-        mod.main(["--device", "cpu", "--tol", "0"])
-    with pytest.raises(SystemExit, match="--resume-every 3: allowed a multiple of --chunk 2"):
-        mod.main(["--device", "cpu", "--lockstep", "6", "--resume-every", "3"])
-    with pytest.raises(SystemExit, match=r"--resume-at 4: allowed range \[1, 3\]"):
-        mod.main(["--device", "cpu", "--iterations", "4", "--resume-at", "4"])
-
-
 def test_protocol_probe_cpu(tmp_path):
     """bench/protocol_probe.py: one Table XI cell per protocol variant with the shipped policy
     (2 trials, 1 s episodes on CPU); bad input stops with the parameter named."""

@@ -50,6 +50,30 @@ def test_torch_sees_each_steps_results_without_explicit_sync():
     assert last is not None
 
 
+def test_sim_waits_for_torch_work_still_running():
+    """Stream ordering under load, as a graphed update leaves it (the host runs ahead of the
+    GPU): each step's actions come out of some 20 ms of torch work still running when ``step``
+    is called, and nothing synchronises the host in the loop. The Sim must apply each step's
+    own actions and torch must read what the Sim wrote after them (the actions' echo in the
+    newest observation frame, ``replay.sim_action_echo``), at training-like size."""
+    from corridorpush.learn.replay import sim_action_echo
+    sim = cp.Sim(_cfg(), num_envs=512, device="cuda:0", seed=0, validate_actions=False)
+    sim.reset()
+    big = torch.randn(2048, 2048, device=sim.device) / 2048 ** 0.5
+    gaps, given = [], []
+    for i in range(12):
+        x = big
+        for _ in range(40):                       # busy: the actions depend on all of it
+            x = torch.tanh(x @ big)
+        a = x[:512, :12] * 0.0 + (0.5 if i % 2 else -0.5)
+        out = sim.step(a)
+        gaps.append(sim_action_echo(a, out))      # 0-d tensors: no host sync
+        given.append(a[0, 0])
+    torch.cuda.synchronize()
+    assert [float(v) for v in given] == [0.5 if i % 2 else -0.5 for i in range(12)]
+    assert [float(g) for g in gaps] == [0.0] * 12, [float(g) for g in gaps]
+
+
 _FIRST_CALLS = """
 import torch, warp as wp
 wp.config.log_level = 40
@@ -201,14 +225,16 @@ def test_graph_collect_replays_the_eager_rollout(tmp_path):
 def test_graph_update_stays_the_eager_update_in_lockstep():
     """lockstep_check on CUDA (4 envs, 6 iterations of 8 steps, 2 at a time, both learners
     resumed in new runners after 4): the graphed update and an eager learner on the replay of
-    its Sim choose the same actions through every chunk, three captures and a resume."""
-    from corridorpush.learn.replay import lockstep_check
+    its Sim choose the same actions through every chunk, three captures and a resume, and the
+    Sim applied every action the graphed learner gave it (its echo in the observations)."""
+    from corridorpush.learn.replay import lockstep_check, sim_action_echo
     cfg = _cfg()
     sim = cp.Sim(cfg, num_envs=4, device="cuda:0", seed=0)
     res = lockstep_check(sim, lambda env, first: _cuda_runner(env, False, sim_cfg=cfg,
                                                               graph_update=first),
-                         6, chunk=2, resume_every=4, tol=1e-5)
+                         6, chunk=2, resume_every=4, tol=1e-5, echo=sim_action_echo)
     assert res["first"].alg.graph_captured and not res["replayed"].alg.graph_captured
     assert res["iterations"] == 6 and res["resumes"] == 1 and not res["stopped"]
     assert max(res["gap"]) < 1e-5, res["gap"]
+    assert res["echo_gap"] == [0.0] * 6, res["echo_gap"]
     assert res["first"].env.dropped == 48 and res["replayed"].env.steps == 48

@@ -22,8 +22,11 @@ column, 2e-4 apart after 2 iterations of 4 envs). So:
   two learners take turns, a chunk of iterations at a time, and the recording of each chunk is
   let go once replayed (each learner keeps its own RNG stream across the turns).
 
-What this cannot see is the env's own stream ordering (the recorded outputs are what the learner
-read): ``tests/test_gpu.py`` checks that separately.
+What a replay cannot see is the env's own stream ordering (the recorded outputs are what the
+learner read). :func:`sim_action_echo` looks at it from the recording: each Sim observation holds
+the action the Sim applied in that step, so where the Sim read a stale action buffer, or torch
+read the observation before the Sim wrote it, the echo differs from the action the learner gave
+(``echo=`` in both checks; ``tests/test_gpu.py`` checks the ordering on its own too).
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ from pathlib import Path
 import torch
 
 from ..env import Observation, StepResult
+from ..layout import ACTOR_FRAME_DIM, ACTOR_TERMS
 from .checkpoint import rng_state, set_rng_state
 
 
@@ -143,6 +147,42 @@ def action_gaps(a: list[torch.Tensor], b: list[torch.Tensor], steps_per_iteratio
     return [max(gaps[i:i + k]) for i in range(0, len(gaps), k)]
 
 
+def _term(name: str) -> tuple[int, int, float]:
+    """(offset in an actor frame, dim, scale) of an ACTOR_TERMS entry."""
+    o = 0
+    for n, d, scale, _ in ACTOR_TERMS:
+        if n == name:
+            return o, d, scale
+        o += d
+    raise KeyError(name)
+
+
+def sim_action_echo(actions: torch.Tensor, out: StepResult) -> torch.Tensor:
+    """The largest ``|a - echo|`` (0-d tensor, no host sync) over the envs that did not reset in
+    the step, where ``echo`` is the newest actor frame's ``last_action`` (the action the Sim
+    applied in the step, scaled by 0.25 and noise-free) divided by its scale: 0 to the bit where
+    the Sim applied ``actions`` and torch read the observation the Sim wrote after applying it
+    (a reset env starts with a zero action, so it is left out). Non-finite actions, which the
+    Sim zeroes, show as gaps."""
+    off, dim, scale = _term("last_action")
+    start = out.obs.actor.shape[1] - ACTOR_FRAME_DIM + off
+    echo = out.obs.actor[:, start:start + dim] / scale
+    live = ~out.done.bool()
+    gap = (actions - echo).abs().amax(dim=1)
+    return torch.where(live, gap, torch.zeros_like(gap)).amax()
+
+
+def echo_gaps(actions: list[torch.Tensor], outputs: list[StepResult], steps_per_iteration: int,
+              echo=sim_action_echo) -> list[float]:
+    """Per iteration, the largest ``echo(action, output)`` over its recorded steps (a
+    :class:`Recorder`'s ``actions`` and ``outputs``)."""
+    if len(actions) != len(outputs):
+        raise ValueError(f"echo_gaps: {len(actions)} actions against {len(outputs)} outputs")
+    k = steps_per_iteration
+    per_step = [float(echo(a, o)) for a, o in zip(actions, outputs, strict=True)]
+    return [max(per_step[i:i + k]) for i in range(0, len(per_step), k)]
+
+
 def network_outputs(runner, actor_obs: torch.Tensor, critic_obs: torch.Tensor) -> tuple:
     """(mean action, value, cost values) of ``runner``'s networks on normalised observations:
     two learners compared as functions (a weight on an input that is always zero changes no
@@ -172,7 +212,8 @@ def _train(make_runner, env, first: bool, iterations: int, resume_at: int | None
     return r, hist
 
 
-def replay_check(env, make_runner, iterations: int, resume_at: int | None = None) -> dict:
+def replay_check(env, make_runner, iterations: int, resume_at: int | None = None,
+                 echo=None) -> dict:
     """Train ``make_runner(env_like, first=True)`` for ``iterations`` on a :class:`Recorder`
     of ``env``, then ``make_runner(replay, first=False)`` twice on replays of it (the second
     is the control). ``make_runner`` must seed alike each call (``OnPolicyRunner`` does, from
@@ -182,7 +223,9 @@ def replay_check(env, make_runner, iterations: int, resume_at: int | None = None
     their records (``history_*``), the :class:`Recorder` (``recorder``) and per iteration the
     largest action gap of ``replayed`` against ``first`` (``gap``; per step: ``step_gap``) and
     of ``control`` against ``replayed`` (``control_gap``: the learner's own repeatability on
-    the device)."""
+    the device). With ``echo`` (e.g. :func:`sim_action_echo`), per iteration the largest gap
+    between the actions given to ``env`` and the ones its outputs say it applied
+    (``echo_gap``)."""
     if iterations < 1:
         raise ValueError(f"replay_check: iterations = {iterations}; allowed range [1, inf)")
     if resume_at is not None and not 1 <= resume_at < iterations:
@@ -202,12 +245,14 @@ def replay_check(env, make_runner, iterations: int, resume_at: int | None = None
     out["step_gap"] = step_gaps(rec.actions, replayed)
     out["gap"] = action_gaps(rec.actions, replayed, k)
     out["control_gap"] = action_gaps(replayed, runs["control"][0].env.actions, k)
+    if echo is not None:
+        out["echo_gap"] = echo_gaps(rec.actions, rec.outputs, k, echo)
     return out
 
 
 def lockstep_check(env, make_runner, iterations: int, chunk: int = 2,
                    resume_every: int | None = None, tol: float | None = None,
-                   progress=None) -> dict:
+                   progress=None, echo=None) -> dict:
     """:func:`replay_check` over a long run in bounded memory. ``make_runner(Recorder of env,
     first=True)`` trains ``chunk`` iterations, then ``make_runner(Replay of it, first=False)``
     the same ``chunk`` on their replay; the two runs' actions are compared, the recording is let
@@ -216,10 +261,13 @@ def lockstep_check(env, make_runner, iterations: int, chunk: int = 2,
     learners save a checkpoint every that many iterations and go on in new runners loaded from
     it, as the commands of a long training do. With ``tol`` it stops after the first chunk with
     a gap over it (the two runs have parted; later gaps say no more). ``progress(iterations
-    done, gaps so far)`` is called after every chunk (a log that outlives a timeout).
+    done, gaps so far)`` is called after every chunk (a log that outlives a timeout). With
+    ``echo`` (e.g. :func:`sim_action_echo`) each chunk's recording is also checked against what
+    ``env`` says it applied (``echo_gap`` per iteration, in the ``tol`` stop too).
 
     Returns the last runners (``first``, ``replayed``), their records (``history_*``), per
-    iteration the largest action gap (``gap``), the iterations done (``iterations``), the
+    iteration the largest action gap (``gap``) and echo gap (``echo_gap``, None without
+    ``echo``), the iterations done (``iterations``), the
     resumes made (``resumes``) and whether it stopped before ``iterations`` (``stopped``)."""
     if iterations < 1 or chunk < 1:
         raise ValueError(f"lockstep_check: iterations = {iterations}, chunk = {chunk}; "
@@ -235,6 +283,7 @@ def lockstep_check(env, make_runner, iterations: int, chunk: int = 2,
         rng.append(rng_state())
     hist: list[list[dict]] = [[], []]
     gap: list[float] = []
+    echoed: list[float] = []
     done = resumes = 0
     k = runners[0].cfg.num_steps_per_env
     with tempfile.TemporaryDirectory() as tmp:
@@ -251,13 +300,15 @@ def lockstep_check(env, make_runner, iterations: int, chunk: int = 2,
                 hist[j] += r.learn(n)
                 rng[j] = rng_state()
             gap += action_gaps(rec.actions, rep.actions, k)
+            if echo is not None:
+                echoed += echo_gaps(rec.actions, rec.outputs, k, echo)
             rec.drop()
             rep.actions.clear()
             done += n
             if progress is not None:
                 progress(done, gap)
-            if tol is not None and max(gap[-n:]) > tol:
+            if tol is not None and max(gap[-n:] + echoed[-n:]) > tol:
                 break
     return {"first": runners[0], "replayed": runners[1], "history_first": hist[0],
-            "history_replayed": hist[1], "gap": gap, "iterations": done, "resumes": resumes,
-            "stopped": done < iterations}
+            "history_replayed": hist[1], "gap": gap, "echo_gap": echoed if echo else None,
+            "iterations": done, "resumes": resumes, "stopped": done < iterations}
