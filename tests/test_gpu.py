@@ -51,9 +51,9 @@ def test_torch_sees_each_steps_results_without_explicit_sync():
 
 
 def test_sim_waits_for_torch_work_still_running():
-    """Stream ordering under load, as a graphed update leaves it (the host runs ahead of the
-    GPU): each step's actions come out of some 20 ms of torch work still running when ``step``
-    is called, and nothing synchronises the host in the loop. The Sim must apply each step's
+    """Stream ordering under load, as within a rollout (the host runs ahead of the GPU): each
+    step's actions come out of some 20 ms of torch work still running when ``step`` is
+    called, and nothing synchronises the host in the loop. The Sim must apply each step's
     own actions and torch must read what the Sim wrote after them (the actions' echo in the
     newest observation frame, ``replay.sim_action_echo``), at training-like size."""
     from corridorpush.learn.replay import sim_action_echo
