@@ -1,5 +1,7 @@
-"""bench/replay_check.py on CPU Warp, tiny: the replay check, the lockstep check and the Sim's
-echo pass on a faithful env and fail where a replay goes stale or the Sim applies stale actions."""
+"""The graph checks on CPU, tiny: bench/update_bench.py and bench/graph_train_check.py (the
+update and the toy training, eager against the static-step learner), and bench/replay_check.py
+(the replay check, the lockstep check and the Sim's echo pass on a faithful env and fail where a
+replay goes stale or the Sim applies stale actions)."""
 
 import importlib.util
 import json
@@ -8,6 +10,58 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_update_bench_cpu(tmp_path, monkeypatch):
+    """bench/update_bench.py (torch only) on CPU at 8 envs: both updates timed, the replay check
+    passes where the two learners start alike and fails where their weights differ, and bad
+    arguments are refused by name."""
+    spec = importlib.util.spec_from_file_location("update_bench",
+                                                  ROOT / "bench" / "update_bench.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main(["--device", "cpu", "--envs", "8", "--updates", "1",
+                     "--out", str(tmp_path)]) == 0
+    r = json.loads((tmp_path / "update_bench.json").read_text())
+    assert r["envs"] == 8 and r["samples"] == 8 * 24 and r["minibatch_steps"] == 20
+    for mode in ("eager", "graph"):
+        m = r["modes"][mode]
+        assert m["update_s"] > 0 and m["fill_s"] > 0 and m["skipped_updates"] == 0
+        assert m["graphed"] is False and "sync_sites" not in m     # CUDA only
+    assert r["replay_check"]["passed"] and r["replay_check"]["max_rel_param_diff"] < 1e-6
+    assert "| update [ms]" in (tmp_path / "update_bench.md").read_text()
+    build = mod.build                              # a learner of other weights must fail it
+    monkeypatch.setattr(mod, "build", lambda *a, seed=0: build(*a, seed=seed + a[-1]))
+    cfg, dims, thr = mod.spec()
+    bad = mod.replay_check(cfg, dims, thr, 8, mod.torch.device("cpu"))
+    assert not bad["passed"] and bad["max_rel_param_diff"] > 1e-3
+    with pytest.raises(SystemExit, match="--envs 1"):
+        mod.main(["--device", "cpu", "--envs", "1"])
+
+
+def test_graph_train_check_cpu(tmp_path, monkeypatch):
+    """bench/graph_train_check.py on CPU (toy task, 8 envs, 2 + 1 iterations through a
+    checkpoint): the two runs' records agree, as does the eager control run, and a run of another
+    seed fails the check."""
+    spec = importlib.util.spec_from_file_location("graph_train_check",
+                                                  ROOT / "bench" / "graph_train_check.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main(["--device", "cpu", "--envs", "8", "--iterations", "2",
+                     "--resume-iterations", "1", "--out", str(tmp_path)]) == 0
+    r = json.loads((tmp_path / "graph_train_check.json").read_text())
+    assert r["check"]["passed"] and r["check"]["max_rel_param_diff"] == 0.0
+    assert r["control"]["passed"] and r["control"]["max_rel_param_diff"] == 0.0
+    assert sorted(r["modes"]) == ["eager", "eager_again", "graph"]
+    for m in r["modes"].values():
+        assert len(m["history"]) == 3 and m["update_s"] > 0 and m["skipped_updates"] == 0
+    cpu = mod.torch.device("cpu")
+    a = mod.train(8, cpu, False, 2, 0, str(tmp_path))
+    monkeypatch.setattr(mod, "SEED", 2)
+    b = mod.train(8, cpu, True, 2, 0, str(tmp_path))
+    assert not mod.compare(a, b)["passed"]
+    with pytest.raises(SystemExit, match="--resume-iterations -1"):
+        mod.main(["--device", "cpu", "--resume-iterations", "-1"])
 
 
 def test_replay_check_cpu(tmp_path, monkeypatch, capsys):
