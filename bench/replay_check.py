@@ -105,6 +105,7 @@ def check_mode(mode: str, sim_cfg, train_cfg, args) -> dict:
     # where a graph first differs: step 0 of iteration 1 is before any update, so a gap there is
     # the rollout's; from the first step of iteration 2 on it follows an update
     first_over = None if not over else {"iteration": over[0] // k + 1, "step": over[0] % k}
+    short_ok = max(res["gap"] + res["echo_gap"]) <= args.tol
     return {"graph_update": graph_update, "graph_collect": graph_collect,
             "graphs_captured": captured(first), "gap": res["gap"],
             "control_gap": res["control_gap"], "first_gap_over_tol": first_over,
@@ -112,9 +113,8 @@ def check_mode(mode: str, sim_cfg, train_cfg, args) -> dict:
             "max_network_output_diff": net,
             "mean_step_reward": [h["mean_step_reward"] for h in res["history_first"]],
             "echo_gap": res["echo_gap"],
-            "lockstep": long, "replay_passed": max(res["gap"] + res["echo_gap"]) <= args.tol,
-            "passed": (max(res["gap"] + res["echo_gap"]) <= args.tol
-                       and (long is None or long["passed"]))}
+            "lockstep": long, "replay_passed": short_ok,
+            "passed": short_ok and (long is None or long["passed"])}
 
 
 def lockstep(sim_cfg, make, args) -> dict:

@@ -45,6 +45,16 @@ CRITIC_TERMS: tuple[tuple[str, int, float], ...] = (
 )
 
 ACTOR_FRAME_DIM = sum(t[1] for t in ACTOR_TERMS)  # 69
+
+
+def actor_term_slices() -> dict[str, slice]:
+    """Slices of each ACTOR_TERMS entry inside one frame (69,)."""
+    out, i = {}, 0
+    for name, dim, _, _ in ACTOR_TERMS:
+        out[name] = slice(i, i + dim)
+        i += dim
+    assert i == ACTOR_FRAME_DIM
+    return out
 CRITIC_PRIV_DIM = sum(t[1] for t in CRITIC_TERMS)  # 69
 
 REWARD_NAMES: tuple[str, ...] = (

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import ACTOR_FRAME_DIM, ACTOR_TERMS
+from ..layout import actor_term_slices  # noqa: F401  (re-exported: the frame's slices)
 from .kinematics import LEGS, LegKinematics, heading_yaw, quat_mul, quat_to_matrix  # noqa: F401
 
 
@@ -276,13 +276,3 @@ class ObservationBuilder:
         self.history[:-1] = self.history[1:]
         self.history[-1] = f
         return self.history.reshape(-1).copy()
-
-
-def actor_term_slices() -> dict[str, slice]:
-    """Slices of each ACTOR_TERMS entry inside one frame (69,)."""
-    out, i = {}, 0
-    for name, dim, _, _ in ACTOR_TERMS:
-        out[name] = slice(i, i + dim)
-        i += dim
-    assert i == ACTOR_FRAME_DIM
-    return out

@@ -37,7 +37,7 @@ from pathlib import Path
 import torch
 
 from ..env import Observation, StepResult
-from ..layout import ACTOR_FRAME_DIM, ACTOR_TERMS
+from ..layout import ACTOR_FRAME_DIM, ACTOR_TERMS, actor_term_slices
 from .checkpoint import rng_state, set_rng_state
 
 
@@ -133,28 +133,31 @@ class Replay:
         pass
 
 
+def _floats(per_step: list[torch.Tensor]) -> list[float]:
+    """0-d tensors as floats, with one host sync for the list."""
+    return torch.stack(per_step).tolist() if per_step else []
+
+
+def _per_iteration(per_step: list[float], k: int) -> list[float]:
+    """The largest value of each iteration's ``k`` steps."""
+    return [max(per_step[i:i + k]) for i in range(0, len(per_step), k)]
+
+
 def step_gaps(a: list[torch.Tensor], b: list[torch.Tensor]) -> list[float]:
     """Per step, the largest ``|a - b|`` of two recordings' actions."""
     if len(a) != len(b):
         raise ValueError(f"step_gaps: {len(a)} against {len(b)} recorded steps")
-    return [float((x - y).abs().max()) for x, y in zip(a, b, strict=True)]
+    return _floats([(x - y).abs().max() for x, y in zip(a, b, strict=True)])
 
 
 def action_gaps(a: list[torch.Tensor], b: list[torch.Tensor], steps_per_iteration: int
                 ) -> list[float]:
     """Per iteration, the largest ``|a - b|`` over its steps' actions (two recordings)."""
-    gaps, k = step_gaps(a, b), steps_per_iteration
-    return [max(gaps[i:i + k]) for i in range(0, len(gaps), k)]
+    return _per_iteration(step_gaps(a, b), steps_per_iteration)
 
 
-def _term(name: str) -> tuple[int, int, float]:
-    """(offset in an actor frame, dim, scale) of an ACTOR_TERMS entry."""
-    o = 0
-    for n, d, scale, _ in ACTOR_TERMS:
-        if n == name:
-            return o, d, scale
-        o += d
-    raise KeyError(name)
+_LAST_ACTION = actor_term_slices()["last_action"]
+_LAST_ACTION_SCALE = next(s for n, _, s, _ in ACTOR_TERMS if n == "last_action")
 
 
 def sim_action_echo(actions: torch.Tensor, out: StepResult) -> torch.Tensor:
@@ -164,9 +167,9 @@ def sim_action_echo(actions: torch.Tensor, out: StepResult) -> torch.Tensor:
     the Sim applied ``actions`` and torch read the observation the Sim wrote after applying it
     (a reset env starts with a zero action, so it is left out). Non-finite actions, which the
     Sim zeroes, show as gaps."""
-    off, dim, scale = _term("last_action")
-    start = out.obs.actor.shape[1] - ACTOR_FRAME_DIM + off
-    echo = out.obs.actor[:, start:start + dim] / scale
+    start = out.obs.actor.shape[1] - ACTOR_FRAME_DIM          # the newest frame
+    echo = out.obs.actor[:, start + _LAST_ACTION.start:start + _LAST_ACTION.stop]
+    echo = echo / _LAST_ACTION_SCALE
     live = ~out.done.bool()
     gap = (actions - echo).abs().amax(dim=1)
     return torch.where(live, gap, torch.zeros_like(gap)).amax()
@@ -178,9 +181,8 @@ def echo_gaps(actions: list[torch.Tensor], outputs: list[StepResult], steps_per_
     :class:`Recorder`'s ``actions`` and ``outputs``)."""
     if len(actions) != len(outputs):
         raise ValueError(f"echo_gaps: {len(actions)} actions against {len(outputs)} outputs")
-    k = steps_per_iteration
-    per_step = [float(echo(a, o)) for a, o in zip(actions, outputs, strict=True)]
-    return [max(per_step[i:i + k]) for i in range(0, len(per_step), k)]
+    per_step = _floats([echo(a, o) for a, o in zip(actions, outputs, strict=True)])
+    return _per_iteration(per_step, steps_per_iteration)
 
 
 def network_outputs(runner, actor_obs: torch.Tensor, critic_obs: torch.Tensor) -> tuple:
@@ -310,5 +312,6 @@ def lockstep_check(env, make_runner, iterations: int, chunk: int = 2,
             if tol is not None and max(gap[-n:] + echoed[-n:]) > tol:
                 break
     return {"first": runners[0], "replayed": runners[1], "history_first": hist[0],
-            "history_replayed": hist[1], "gap": gap, "echo_gap": echoed if echo else None,
-            "iterations": done, "resumes": resumes, "stopped": done < iterations}
+            "history_replayed": hist[1], "gap": gap,
+            "echo_gap": echoed if echo is not None else None, "iterations": done,
+            "resumes": resumes, "stopped": done < iterations}
