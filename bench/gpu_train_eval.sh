@@ -17,6 +17,8 @@
 #                     there is resumed, else RESUME_FROM=<learner checkpoint> seeds the learner
 #                     (a policy file such as corridorpush/policies/full.pt warm-starts it)
 #   CMD_S=560         the whole command's wall budget [s]: training stops in time for what follows
+#   CLOCK_S=1800      also stop each run before its training clock (collection + update time over
+#                     all its resumes: the snapshot curves' minutes) passes this [s]
 #   SETS="k=v ..."    extra --set overrides of a new run
 #   CONFIG_FROM=corridorpush/policies/full.pt  new runs from scratch (no RESUME_FROM) take this
 #                     checkpoint's config (the shipped one: entropy_coef 0.003, corridor_buffer
@@ -280,6 +282,7 @@ train_run() {   # $1 run name, $2 preset, $3 budget [s], $4 seed checkpoint of a
     [ -z "$4" ] && [ -n "${CONFIG_FROM:-}" ] && args+=(--config-from "$CONFIG_FROM")
     for kv in ${SETS:-} ${5//,/ } $(cat /tmp/train_sets 2>/dev/null) sim.terrain.kind=\"$TERRAIN\"; do args+=(--set "$kv"); done
   fi
+  [ -n "${CLOCK_S:-}" ] && args+=(--clock-limit-s "$CLOCK_S")
   echo "train $NAME ($2) for $3 s: ${args[*]}" | tee -a "$SUM"
   python3 -m corridorpush train "${args[@]}" --time-limit-s "$3" >> /tmp/logs/train_$NAME.log 2>&1
   echo "train $NAME exit $? at $(elapsed) s" | tee -a "$SUM"

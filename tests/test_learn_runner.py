@@ -305,7 +305,7 @@ def test_cli_time_limit_counts_the_start_up(tmp_path, monkeypatch):
             time.sleep(0.5)             # a slow start-up (the Sim: build, graph capture)
             super().__init__(*a, **kw)
 
-    def learn(self, n, time_limit_s=None):
+    def learn(self, n, time_limit_s=None, clock_limit_s=None):
         seen["limit"] = time_limit_s
         return []
 
@@ -314,6 +314,36 @@ def test_cli_time_limit_counts_the_start_up(tmp_path, monkeypatch):
     rc = main(["train", "--task", "toy", "--max-iterations", "5", "--run-dir",
                str(tmp_path / "t"), "--time-limit-s", "10", "--no-tensorboard", *NET])
     assert rc == 0 and 0.0 < seen["limit"] <= 9.5
+
+
+def test_clock_limit_stops_at_the_runs_clock_over_resumes(tmp_path, capsys):
+    """--clock-limit-s counts the run's training clock (collection + update, summed over its
+    resumes), not the command's wall time: a resumed run stops before its clock passes it, a run
+    already there does nothing, and bad limits are refused by name."""
+    run = tmp_path / "t"
+    rc = main(["train", "--task", "toy", "--max-iterations", "3", "--run-dir", str(run),
+               "--no-tensorboard", *NET])
+    assert rc == 0
+    clock = torch.load(run / "model_latest.pt", weights_only=False)["counters"]["wall_time"]
+    per_it = clock / 3
+    limit = clock + 10 * per_it           # room for some more iterations like these
+    capsys.readouterr()
+    rc = main(["train", "--resume", str(run), "--max-iterations", "1000",
+               "--clock-limit-s", f"{limit}", "--no-tensorboard"])
+    out = capsys.readouterr().out
+    ck = torch.load(run / "model_latest.pt", weights_only=False)
+    assert rc == 0 and "clock limit" in out
+    assert 4 <= ck["iteration"] < 1000 and ck["counters"]["wall_time"] <= limit
+    rc = main(["train", "--resume", str(run), "--max-iterations", "1000",
+               "--clock-limit-s", f"{ck['counters']['wall_time']}", "--no-tensorboard"])
+    assert rc == 0 and "nothing to do: the run's clock" in capsys.readouterr().out
+    assert torch.load(run / "model_latest.pt", weights_only=False)["iteration"] == ck["iteration"]
+    rc = main(["train", "--resume", str(run), "--clock-limit-s", "0"])
+    assert rc == 2 and "--clock-limit-s 0.0; allowed range (0, inf)" in capsys.readouterr().err
+    r = make_runner("none")
+    with pytest.raises(ValueError, match="clock_limit_s = -1; allowed range"):
+        r.learn(1, clock_limit_s=-1)
+    assert r.learn(5, clock_limit_s=1e-9) and r.iteration == 1     # one, then over the clock
 
 
 def test_episode_statistics_weighting():

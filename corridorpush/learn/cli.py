@@ -13,6 +13,7 @@ Examples::
     corridorpush train --num-envs 4096 --max-iterations 1500 --run-dir runs/full
     corridorpush train --preset noc --set train.constraint_method=both --set sim.terrain.kind=flat
     corridorpush train --resume runs/full --time-limit-s 540      # continue up to 1500 in total
+    corridorpush train --resume runs/full --clock-limit-s 1800    # until 30 minutes of its clock
     corridorpush train --config-from corridorpush/policies/full.pt   # the shipped config, from scratch
     corridorpush train --task toy --num-envs 256 --max-iterations 50 --device cpu
     torchrun --nproc-per-node 4 -m corridorpush train --num-envs 4096 --run-dir runs/full4
@@ -79,6 +80,12 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
                    help="stop cleanly with a checkpoint before this wall time [s], counted from "
                         "the command's start (building the Sim, compiling and loading a "
                         "checkpoint included)")
+    p.add_argument("--clock-limit-s", type=float, default=None,
+                   help="stop cleanly with a checkpoint before the run's training clock passes "
+                        "this [s]: collection and update time summed over all its resumes "
+                        "(progress.csv's wall_time), so a run split over several commands "
+                        "stops at the same minute of its clock; a run already there does "
+                        "nothing")
     p.add_argument("--log-interval", type=int, default=1,
                    help="print a progress line every this many iterations (default: 1)")
     p.add_argument("--no-tensorboard", action="store_true", help="do not write TensorBoard logs")
@@ -178,6 +185,8 @@ def run_train(args: argparse.Namespace) -> int:
         task, sim, train, toy, ck_path, policy_only, preset_name = _configs(args)
         if args.time_limit_s is not None and args.time_limit_s <= 0:
             raise ValueError(f"--time-limit-s {args.time_limit_s}; allowed range (0, inf)")
+        if args.clock_limit_s is not None and not args.clock_limit_s > 0:
+            raise ValueError(f"--clock-limit-s {args.clock_limit_s}; allowed range (0, inf)")
         if distributed.world_size_from_env() > 1:
             ctx = distributed.init_from_env(args.device)
             device = str(ctx.device)
@@ -218,6 +227,10 @@ def run_train(args: argparse.Namespace) -> int:
             say(f"nothing to do: iteration {runner.iteration} >= train.max_iterations "
                 f"{train.max_iterations}")
             return 0
+        if args.clock_limit_s is not None and runner.wall_time >= args.clock_limit_s:
+            say(f"nothing to do: the run's clock {runner.wall_time:.1f} s >= --clock-limit-s "
+                f"{args.clock_limit_s:g}")
+            return 0
         ranks = f" x {ctx.world_size} ranks ({ctx.backend})" if ctx is not None else ""
         update = "CUDA-graph update" if runner.alg.graph_update and device.startswith("cuda") \
             else "static-step update" if runner.alg.graph_update else "eager update"
@@ -229,7 +242,7 @@ def run_train(args: argparse.Namespace) -> int:
         limit = None
         if args.time_limit_s is not None:  # what is left after the start-up
             limit = max(args.time_limit_s - (time.perf_counter() - t_start), 1e-3)
-        runner.learn(remaining, time_limit_s=limit)
+        runner.learn(remaining, time_limit_s=limit, clock_limit_s=args.clock_limit_s)
         say(f"stopped at iteration {runner.iteration}/{train.max_iterations}; checkpoint "
             f"{run_dir / ckpt_io.LATEST}")
         return 0

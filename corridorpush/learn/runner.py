@@ -182,11 +182,18 @@ class OnPolicyRunner:
             m.train(on)
 
     # ------------------------------------------------------------------ training
-    def learn(self, num_iterations: int, time_limit_s: float | None = None) -> list[dict]:
-        """Run ``num_iterations`` more iterations (fewer if ``time_limit_s`` [s] of wall time
-        would be exceeded: it then stops early with a checkpoint). Returns their records."""
+    def learn(self, num_iterations: int, time_limit_s: float | None = None,
+              clock_limit_s: float | None = None) -> list[dict]:
+        """Run ``num_iterations`` more iterations, fewer where a limit would be passed: then it
+        stops early with a checkpoint. ``time_limit_s`` [s]: wall time of this call;
+        ``clock_limit_s`` [s]: the run's training clock (``wall_time``: collection and update
+        time summed over all its resumes), so that a run split over several commands ends at
+        the same minute of its clock. Returns the records of the iterations run."""
         if num_iterations < 0:
             raise ValueError(f"num_iterations = {num_iterations}; allowed range [0, inf)")
+        for name, lim in (("time_limit_s", time_limit_s), ("clock_limit_s", clock_limit_s)):
+            if lim is not None and not lim > 0:
+                raise ValueError(f"{name} = {lim}; allowed range (0, inf)")
         start, first = time.perf_counter(), len(self.history)
         if self.logger is None:
             self.logger = TrainLogger(self.run_dir, self.cost_names, self.log_interval,
@@ -205,6 +212,8 @@ class OnPolicyRunner:
                 spread()
         self._train_mode(True)
         total = self.iteration + num_iterations
+        if clock_limit_s is not None and self._stop(self.wall_time >= clock_limit_s):
+            num_iterations = 0                       # the clock is already there: nothing to run
         for _ in range(num_iterations):
             t0 = time.perf_counter()
             self.stats.reset()
@@ -217,11 +226,19 @@ class OnPolicyRunner:
             self._sync()
             t2 = time.perf_counter()
             self._end_iteration(losses, t1 - t0, t2 - t1, total)
-            elapsed = time.perf_counter() - start
-            if time_limit_s is not None and self._stop(elapsed + 1.5 * (t2 - t0) > time_limit_s):
+            # stop where one more iteration like this one would pass a limit (the wall time
+            # keeps a margin for the checkpoint write; the clock counts iterations only)
+            over_time = (time_limit_s is not None
+                         and time.perf_counter() - start + 1.5 * (t2 - t0) > time_limit_s)
+            over_clock = clock_limit_s is not None and self.wall_time + (t2 - t0) > clock_limit_s
+            if (time_limit_s is not None or clock_limit_s is not None) \
+                    and self._stop(over_time or over_clock):
                 if self.verbose:
-                    print(f"time limit {time_limit_s:g} s reached at iteration "
-                          f"{self.iteration}: stopping with a checkpoint", flush=True)
+                    what = (f"time limit {time_limit_s:g} s" if over_time else
+                            f"clock limit {clock_limit_s:g} s (the run's clock "
+                            f"{self.wall_time:.1f} s)" if over_clock else "another rank's limit")
+                    print(f"{what} reached at iteration {self.iteration}: stopping with a "
+                          "checkpoint", flush=True)
                 break
         if self.run_dir is not None and len(self.history) > first:
             self.save()
