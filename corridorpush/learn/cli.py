@@ -183,10 +183,10 @@ def run_train(args: argparse.Namespace) -> int:
     t_start = time.perf_counter()
     try:
         task, sim, train, toy, ck_path, policy_only, preset_name = _configs(args)
-        if args.time_limit_s is not None and args.time_limit_s <= 0:
-            raise ValueError(f"--time-limit-s {args.time_limit_s}; allowed range (0, inf)")
-        if args.clock_limit_s is not None and not args.clock_limit_s > 0:
-            raise ValueError(f"--clock-limit-s {args.clock_limit_s}; allowed range (0, inf)")
+        for flag, lim in (("--time-limit-s", args.time_limit_s),
+                          ("--clock-limit-s", args.clock_limit_s)):
+            if lim is not None and not lim > 0:
+                raise ValueError(f"{flag} {lim}; allowed range (0, inf)")
         if distributed.world_size_from_env() > 1:
             ctx = distributed.init_from_env(args.device)
             device = str(ctx.device)

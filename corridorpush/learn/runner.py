@@ -194,7 +194,10 @@ class OnPolicyRunner:
         for name, lim in (("time_limit_s", time_limit_s), ("clock_limit_s", clock_limit_s)):
             if lim is not None and not lim > 0:
                 raise ValueError(f"{name} = {lim}; allowed range (0, inf)")
+        if clock_limit_s is not None and self._stop(self.wall_time >= clock_limit_s):
+            return []                                # the clock is already there: nothing to run
         start, first = time.perf_counter(), len(self.history)
+        limited = time_limit_s is not None or clock_limit_s is not None
         if self.logger is None:
             self.logger = TrainLogger(self.run_dir, self.cost_names, self.log_interval,
                                       self.tensorboard, self._resumed_at,
@@ -212,8 +215,6 @@ class OnPolicyRunner:
                 spread()
         self._train_mode(True)
         total = self.iteration + num_iterations
-        if clock_limit_s is not None and self._stop(self.wall_time >= clock_limit_s):
-            num_iterations = 0                       # the clock is already there: nothing to run
         for _ in range(num_iterations):
             t0 = time.perf_counter()
             self.stats.reset()
@@ -231,8 +232,7 @@ class OnPolicyRunner:
             over_time = (time_limit_s is not None
                          and time.perf_counter() - start + 1.5 * (t2 - t0) > time_limit_s)
             over_clock = clock_limit_s is not None and self.wall_time + (t2 - t0) > clock_limit_s
-            if (time_limit_s is not None or clock_limit_s is not None) \
-                    and self._stop(over_time or over_clock):
+            if limited and self._stop(over_time or over_clock):
                 if self.verbose:
                     what = (f"time limit {time_limit_s:g} s" if over_time else
                             f"clock limit {clock_limit_s:g} s (the run's clock "
