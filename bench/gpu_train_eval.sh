@@ -17,8 +17,9 @@
 #                     there is resumed, else RESUME_FROM=<learner checkpoint> seeds the learner
 #                     (a policy file such as corridorpush/policies/full.pt warm-starts it)
 #   CMD_S=560         the whole command's wall budget [s]: training stops in time for what follows
-#   CLOCK_S=1800      also stop each run before its training clock (collection + update time over
-#                     all its resumes: the snapshot curves' minutes) passes this [s]
+#   CLOCK_S=1800      also stop each run where one more iteration would take its training clock
+#                     (collection + update time over all its resumes: the snapshot curves'
+#                     minutes) past this [s]
 #   SETS="k=v ..."    extra --set overrides of a new run
 #   CONFIG_FROM=corridorpush/policies/full.pt  new runs from scratch (no RESUME_FROM) take this
 #                     checkpoint's config (the shipped one: entropy_coef 0.003, corridor_buffer

@@ -333,7 +333,15 @@ def test_clock_limit_stops_at_the_runs_clock_over_resumes(tmp_path, capsys):
     out = capsys.readouterr().out
     ck = torch.load(run / "model_latest.pt", weights_only=False)
     assert rc == 0 and "clock limit" in out
-    assert 4 <= ck["iteration"] < 1000 and ck["counters"]["wall_time"] <= limit
+    assert 4 <= ck["iteration"] < 1000
+    # the stop rule: the last iteration began where one more like the one before it would not
+    # pass the limit, so the clock less that last iteration lies within it (an iteration slower
+    # than the one before may end past it; nothing stricter is knowable beforehand)
+    with open(run / "progress.csv") as f:
+        last = list(csv.DictReader(f))[-1]
+    assert float(last["wall_time"]) == pytest.approx(ck["counters"]["wall_time"], abs=1e-3)
+    assert ck["counters"]["wall_time"] - float(last["collection_time"]) \
+        - float(last["learn_time"]) <= limit
     rc = main(["train", "--resume", str(run), "--max-iterations", "1000",
                "--clock-limit-s", f"{ck['counters']['wall_time']}", "--no-tensorboard"])
     assert rc == 0 and "nothing to do: the run's clock" in capsys.readouterr().out

@@ -81,11 +81,11 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
                         "the command's start (building the Sim, compiling and loading a "
                         "checkpoint included)")
     p.add_argument("--clock-limit-s", type=float, default=None,
-                   help="stop cleanly with a checkpoint before the run's training clock passes "
-                        "this [s]: collection and update time summed over all its resumes "
-                        "(progress.csv's wall_time), so a run split over several commands "
-                        "stops at the same minute of its clock; a run already there does "
-                        "nothing")
+                   help="stop cleanly with a checkpoint where one more iteration like the last "
+                        "would take the run's training clock past this [s]: collection and "
+                        "update time summed over all its resumes (progress.csv's wall_time), "
+                        "so a run split over several commands stops at the same minute of its "
+                        "clock; a run already there does nothing")
     p.add_argument("--log-interval", type=int, default=1,
                    help="print a progress line every this many iterations (default: 1)")
     p.add_argument("--no-tensorboard", action="store_true", help="do not write TensorBoard logs")
