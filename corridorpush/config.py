@@ -83,7 +83,7 @@ class SimConfig:
     """MuJoCo integrator, ``euler`` or ``implicitfast`` (Newton's default). Our PD law is explicit
     torques, so the only velocity-dependent force is the joint damping of robots/go2.xml, which
     MuJoCo's Euler integrates implicitly as well: both integrate alike (1e-6 m apart after 60
-    random-action policy steps, float rounding; tests/test_sim.py) and ``euler`` skips the
+    random-action policy steps, float rounding; tests/test_sim_terrain.py) and ``euler`` skips the
     velocity derivatives and their factorisation (CPU, 8 envs: 1.23 vs 1.85 s for 150 policy
     steps; H200, 4096 envs: 327,802 vs 323,191 env-steps/s)."""
     solver_cone: str = "pyramidal"
