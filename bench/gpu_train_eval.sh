@@ -353,6 +353,9 @@ if [ "$n_runs" -gt 0 ]; then
     train_run "${names[$i]}" "${presets[$i]}" "$budget" "$s" "$r" & pids+=($!); done
   wait "${pids[@]}"
   pids=(); for n in "${names[@]}"; do bring_back "$n" & pids+=($!); done; wait "${pids[@]}"
+  # a run's first iteration compiles what the carried cache lacks, on the run's clock
+  echo "warp kernel cache: $n_cached modules at the start, $(find "$WARP_CACHE_PATH" -name "*.cubin" 2>/dev/null | wc -l)" \
+       "after training (the difference was compiled here; PACK_CACHE=1 brings it back)" | tee -a "$SUM"
 fi
 
 ck=()
