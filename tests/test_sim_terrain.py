@@ -14,6 +14,7 @@ import corridorpush as cp
 from corridorpush.config import SimConfig, TerrainConfig
 from test_sim import N, base_height, make, quiet_cfg
 
+
 @pytest.mark.parametrize("kind", ["rough", "slope"])
 def test_dropped_robot_comes_to_rest_on_terrain(kind):
     cfg = quiet_cfg(spawn_height=0.5)
