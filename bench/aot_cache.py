@@ -23,9 +23,12 @@ compiles those variants too; where the CPU asks for 1 because it is a CPU (Newto
 phase, MuJoCo Warp's sparse LD solve), it also compiles 128, their GPU size. A kernel chosen by
 device type is not covered and is compiled on the GPU as before; the script reports how many
 modules and variants it built (in session 18 the H200 still compiled 19 modules that the
-cache of default block sizes lacked, 88 s). ``--format`` must match what the GPU machine's
-Warp picks: ``cubin`` where the driver is older than Warp's CUDA toolkit (driver 580 = CUDA 13.0
-against Warp 1.19's 13.4 here), else ``ptx`` (at ``--arch`` or lower).
+cache of default block sizes lacked, 88 s; in session 51 it compiled 6, Newton's tiled forward
+kinematics and narrow-phase variants, 54 s). ``PACK_CACHE=1 bash bench/gpu_train_eval.sh``
+brings a GPU's whole cache back, a superset of this one and the better one to carry.
+``--format`` must match what the GPU machine's Warp picks: ``cubin`` where the driver is older
+than Warp's CUDA toolkit (driver 580 = CUDA 13.0 against Warp 1.19's 13.4 here), else ``ptx``
+(at ``--arch`` or lower).
 """
 from __future__ import annotations
 

@@ -88,7 +88,9 @@ OUT=${OUT:-/tmp/out}; mkdir -p "$OUT" /tmp/runs /tmp/logs /tmp/bench
 # newer driver passes the carried cubins over and compiles PTX: the count of PTX files shows it)
 n_mods() { echo "$(find "$WARP_CACHE_PATH" -name "*.cubin" 2>/dev/null | wc -l) cubin + $(find "$WARP_CACHE_PATH" -name "*.ptx" 2>/dev/null | wc -l) PTX"; }
 n_cached=$(n_mods)   # what the carried cache brought
-cache_line() { echo "warp kernel cache: $n_cached modules $1, $(n_mods) $2" | tee -a "$SUM"; }
+cache_line() {   # cache_line WHEN_START WHEN_NOW NOTE: NOTE only where modules were compiled since
+  local now; now=$(n_mods); local note="nothing compiled here"; [ "$now" != "$n_cached" ] && note=$3
+  echo "warp kernel cache: $n_cached modules $1, $now $2 ($note)" | tee -a "$SUM"; }
 SUM="$OUT/summary.txt"
 DEV=${DEV:-cuda:0}; CMD_S=${CMD_S:-560}; ENVS=${ENVS:-4096}; BENVS=${BENVS:-1024 4096 8192}; VENVS=${VENVS:-4096}; TERRAIN=${TERRAIN:-mixed}; PRESET=${PRESET:-}
 EVAL=${EVAL:-}; post=45   # after training: the learner checkpoint split, the tarballs
@@ -263,7 +265,7 @@ PY
   cp /tmp/bench/replay_check/replay_check.* /tmp/logs/ 2>/dev/null   # into results.tgz
 fi
 if [ -n "${BENCH:-}${VARIANTS:-}${PROFILE:-}${PROFILE_TRAIN:-}" ]; then
-  cache_line "before the benchmarks" "after (the difference was compiled here)"
+  cache_line "before the benchmarks" "after" "the difference was compiled here"
 fi
 if [ -n "${GPUTEST:-}" ]; then
   # in the background, after the timed benchmarks (its CUDA tests must not share the GPU with a
@@ -357,7 +359,7 @@ if [ "$n_runs" -gt 0 ]; then
   wait "${pids[@]}"
   pids=(); for n in "${names[@]}"; do bring_back "$n" & pids+=($!); done; wait "${pids[@]}"
   # a run's first iteration compiles what the carried cache lacks, on the run's clock
-  cache_line "at the start" "after training (the difference was compiled here; PACK_CACHE=1 brings it back)"
+  cache_line "at the start" "after training" "the difference was compiled here; PACK_CACHE=1 brings it back"
 fi
 
 ck=()

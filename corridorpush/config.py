@@ -246,7 +246,10 @@ class TrainConfig:
     session 34: of two runs warm-started side by side from the same policy (about 1 660
     iterations on one H100), the one with kappa held at 4.6 arrived in 82.4 % of 432 Table XI
     trials against 75.5 % (45 gained, 15 lost) and succeeded in 76.6 against 72.5 %, while the
-    other's kappa rose from 7.1 to 10 (docs/results.md, session 34)."""
+    other's kappa rose from 7.1 to 10 (docs/results.md, session 34). The schedule counts
+    iterations, not samples: at 8 192 envs (twice the samples an iteration) kappa reaches the cap
+    after twice the samples; a growth of 1.0008 there reaches it after as many samples as 1.0004
+    at 4 096 (session 51)."""
     cat_p_max: tuple[float, ...] = (0.25, 0.25, 0.1, 0.1, 0.1)
     """Constraints-as-Terminations: max termination probability per constraint."""
     cat_tau: float = 0.95
