@@ -160,7 +160,6 @@ def test_robot_driven_into_box_moves_it_with_contact_force():
     assert (max_force > 1.0).all(), f"robot-box contact force {max_force}"
 
 
-
 def test_reset_restores_the_initial_state():
     sim = make()
     sim.reset()

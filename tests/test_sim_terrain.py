@@ -24,7 +24,7 @@ def test_dropped_robot_comes_to_rest_on_terrain(kind):
     sim.reset()
     zero = torch.zeros(N, 12)
     for _ in range(200):  # 4 s
-        out = sim.step(zero)
+        sim.step(zero)
     h = base_height(sim)
     assert torch.isfinite(sim.state.base_pos).all()
     assert (h > 0.15).all() and (h < 0.45).all(), f"height above terrain {h}"
@@ -34,6 +34,7 @@ def test_dropped_robot_comes_to_rest_on_terrain(kind):
     assert spread > 0.01
     assert (sim.state.box_pos[:, 2] - 0.5 * torch.as_tensor(sim.scene.params.box_size[:, 2])
             - sim.state.terrain_height).abs().max() < 0.2
+
 
 def test_terrain_colliders_low_drops_only_high_shapes_against_the_ground():
     """``terrain_colliders='low'`` with Newton's terrain contacts: hips, thighs and the head
