@@ -306,12 +306,9 @@ bring_back() {   # $1 run name: its policy, learner checkpoint and snapshots und
   fi
   python3 - "$RUN/model_latest.pt" "$pol" /tmp/${NAME}_learner.pt <<'PY'
 import sys, torch
-from corridorpush.learn.checkpoint import policy_checkpoint
-from corridorpush.learn.distributed import shared_env_state
+from corridorpush.learn.checkpoint import policy_checkpoint, portable_learner
 ck = torch.load(sys.argv[1], map_location="cpu", weights_only=False)
-ck["obs"], ck["rng"] = None, {}
-learner = dict(ck, env=shared_env_state(ck["env"]), counters=dict(ck["counters"], num_envs=0))
-torch.save(learner, sys.argv[3])
+torch.save(portable_learner(ck), sys.argv[3])
 torch.save(policy_checkpoint(ck), sys.argv[2])
 PY
   [ "${LEARNER:-1}" != 0 ] && split -b 15m -d /tmp/${NAME}_learner.pt "$OUT/${NAME}_learner.pt.part"

@@ -100,6 +100,32 @@ def test_warm_start_from_a_policy_checkpoint(tmp_path):
         ckpt_io.policy_checkpoint(ckpt_io.actor_snapshot(full))
 
 
+
+def test_portable_learner_resumes_at_another_env_count(tmp_path):
+    """A learner without its per-env state (what the GPU script brings back) restores the
+    optimiser and counters into a run of another size, says so, and trains on; a policy file
+    has no optimiser to carry and is refused."""
+    first = make_runner()
+    first.learn(3)
+    full = first.state_dict()
+    portable = ckpt_io.portable_learner(full)
+    assert portable["counters"]["num_envs"] == 0 and portable["obs"] is None
+    assert full["counters"]["num_envs"] == 16                   # the original is untouched
+    torch.save(portable, tmp_path / "learner.pt")
+    other = make_runner(num_envs=8, seed=5, env_seed=9)
+    with pytest.warns(UserWarning, match="portable learner.*the 8 envs restart from reset"):
+        other.load(tmp_path / "learner.pt")
+    assert other.iteration == 3 and other.env_steps == first.env_steps
+    saved = first.alg.optimizer.state_dict()["state"]
+    loaded = other.alg.optimizer.state_dict()["state"]
+    assert saved.keys() == loaded.keys()
+    for i in saved:
+        assert torch.equal(saved[i]["exp_avg_sq"], loaded[i]["exp_avg_sq"]), i
+    other.learn(2)
+    assert other.iteration == 5
+    with pytest.raises(ValueError, match="no optimiser state"):
+        ckpt_io.portable_learner(ckpt_io.policy_checkpoint(full))
+
 def test_checkpoint_errors(tmp_path):
     with pytest.raises(FileNotFoundError, match="checkpoint not found"):
         ckpt_io.read_checkpoint(tmp_path / "nope.pt")

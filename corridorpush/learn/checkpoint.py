@@ -178,6 +178,22 @@ def policy_checkpoint(ckpt: dict) -> dict:
     return dict(ckpt, algorithm={}, env={}, rng={}, obs=None, policy_only=True)
 
 
+
+def portable_learner(ckpt: dict) -> dict:
+    """A learner checkpoint that resumes on another machine at any env count: optimiser, both
+    critics, normalisers, counters and the env's rank-independent part (the Sim's curriculum and
+    step counter) are kept; the per-env Sim state, the observation and the RNGs are dropped, and
+    ``counters["num_envs"]`` is 0, which :meth:`OnPolicyRunner.load` reads as "the envs restart
+    from reset". ``bench/gpu_train_eval.sh`` brings learners back in this form (about 12 MB for
+    Full, whatever the env count)."""
+    _require_keys(ckpt, "portable_learner")
+    if ckpt.get("actor_only") or ckpt.get("policy_only"):
+        raise ValueError("portable_learner: the checkpoint has no optimiser state (a policy or "
+                         "actor-only file); pass a learner checkpoint (model_*.pt of a run)")
+    from .distributed import shared_env_state
+    return dict(ckpt, env=shared_env_state(ckpt["env"]), obs=None, rng={},
+                counters=dict(ckpt["counters"], num_envs=0))
+
 PRETRAINED = ("full", "noc", "noa")
 """Policies shipped in the package (corridorpush/policies/<name>.pt, described in <name>.json):
 the Full model the README's main job runs (with its critics, so that training can warm-start from

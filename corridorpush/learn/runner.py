@@ -417,6 +417,10 @@ class OnPolicyRunner:
                               f"{self.alg.learning_rate:g} (at 1e-3 its first update moves a "
                               "trained policy far: docs/training.md, warm starts), envs and "
                               "curriculum from the config")
+            elif self.rank == 0 and saved_envs == 0:
+                warnings.warn(f"checkpoint {path} is a portable learner (no per-env state: "
+                              "checkpoint.portable_learner): the learner state is restored, "
+                              f"the {self.num_envs} envs restart from reset")
             elif self.rank == 0:
                 warnings.warn(f"checkpoint {path} holds {saved_envs} envs, this run has "
                               f"{self.num_envs}: the learner state is restored, the envs "
