@@ -100,7 +100,6 @@ def test_warm_start_from_a_policy_checkpoint(tmp_path):
         ckpt_io.policy_checkpoint(ckpt_io.actor_snapshot(full))
 
 
-
 def test_portable_learner_resumes_at_another_env_count(tmp_path):
     """A learner without its per-env state (what the GPU script brings back) restores the
     optimiser and counters into a run of another size, says so, and trains on; a policy file
@@ -125,6 +124,7 @@ def test_portable_learner_resumes_at_another_env_count(tmp_path):
     assert other.iteration == 5
     with pytest.raises(ValueError, match="no optimiser state"):
         ckpt_io.portable_learner(ckpt_io.policy_checkpoint(full))
+
 
 def test_checkpoint_errors(tmp_path):
     with pytest.raises(FileNotFoundError, match="checkpoint not found"):

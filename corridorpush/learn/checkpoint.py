@@ -178,7 +178,6 @@ def policy_checkpoint(ckpt: dict) -> dict:
     return dict(ckpt, algorithm={}, env={}, rng={}, obs=None, policy_only=True)
 
 
-
 def portable_learner(ckpt: dict) -> dict:
     """A learner checkpoint that resumes on another machine at any env count: optimiser, both
     critics, normalisers, counters and the env's rank-independent part (the Sim's curriculum and
@@ -193,6 +192,7 @@ def portable_learner(ckpt: dict) -> dict:
     from .distributed import shared_env_state
     return dict(ckpt, env=shared_env_state(ckpt["env"]), obs=None, rng={},
                 counters=dict(ckpt["counters"], num_envs=0))
+
 
 PRETRAINED = ("full", "noc", "noa")
 """Policies shipped in the package (corridorpush/policies/<name>.pt, described in <name>.json):
