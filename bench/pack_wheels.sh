@@ -8,6 +8,10 @@
 #
 # Usage, from the project's root, after ../shared/tools/device-wheels:
 #     bash bench/pack_wheels.sh            # -> .devwheels/q1 .. qM, each with stage.sh
+#     PART_BYTES=30000000 RESPLIT=1 bash bench/pack_wheels.sh
+#                                          # cuts the tarball of the q parts there again, smaller,
+#                                          # without unpacking (seconds; for a working tree grown
+#                                          # past what a call carries beside one part)
 # Then on the GPU machine, one call per part, one right after another:
 #     carry [".devwheels/q1", ".warpcache_a"], command "bash .devwheels/q1/stage.sh && bash bench/stage_carry.sh"
 #     ...
@@ -19,9 +23,14 @@ cap=${PART_BYTES:-40000000}          # bytes a part; the call's budget is 67 108
 root=$(git rev-parse --show-toplevel)
 cd "$root"
 src=.devwheels
-[[ -f $src/p1/stage.sh ]] || { echo "run ../shared/tools/device-wheels first (no $src/p1)" >&2; exit 2; }
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
+if [[ -n ${RESPLIT:-} ]]; then
+  ls $src/q*/site.tar.xz.part* > /dev/null 2>&1 || { echo "RESPLIT=1: no $src/q*/site.tar.xz.part*" >&2; exit 2; }
+  ls $src/q*/site.tar.xz.part* | sort -t q -k2 -n | xargs cat > "$work/site.tar.xz"
+  xz -t "$work/site.tar.xz" || { echo "RESPLIT=1: the q parts do not make one xz tarball" >&2; exit 2; }
+else
+[[ -f $src/p1/stage.sh ]] || { echo "run ../shared/tools/device-wheels first (no $src/p1)" >&2; exit 2; }
 index=$(ls $src/p*/index.txt)
 cat $src/p*/chunk.* > "$work/blob"
 python3 - "$work" "$index" <<'CUT'
@@ -42,6 +51,7 @@ for w in "$work"/*.whl; do python3 -m zipfile -e "$w" "$work/site/"; done
 rm -rf "$work"/site/{warp/tests,warp/examples,newton/tests,newton/examples,mujoco/experimental}
 echo "unpacked: $(du -sh "$work/site" | cut -f1); compressing (about 3 minutes on 2 cores)"
 tar -C "$work/site" -cf - . | xz -T0 -9 > "$work/site.tar.xz"
+fi
 size=$(stat -c %s "$work/site.tar.xz")
 n=$(( (size + cap - 1) / cap ))
 rm -rf $src/q*
