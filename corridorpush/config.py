@@ -221,6 +221,14 @@ class TrainConfig:
     lam: float = 0.95
     clip_param: float = 0.2
     entropy_coef: float = 0.01
+    entropy_coef_final: float = 0.0
+    entropy_anneal_iterations: int = 0
+    """With ``entropy_anneal_iterations`` N > 0 the entropy bonus goes linearly from
+    ``entropy_coef`` at iteration 0 to ``entropy_coef_final`` at iteration N and stays there
+    (the paper's 0.01 explores; 0.003, the shipped config's, arrives more often once the walk
+    round is learnt: docs/training.md). N = 0: ``entropy_coef`` throughout, the final value
+    unused. Counts iterations, so a warm start from iteration N or later starts at the final
+    value."""
     value_loss_coef: float = 1.0
     cost_value_loss_coef: float = 1.0
     cost_violation_loss_coef: float = 1.0
@@ -286,6 +294,7 @@ class TrainConfig:
         _check_value("train.lam", self.lam, 0.0, 1.0)
         _check_value("train.clip_param", self.clip_param, 0.0, 1.0, lo_open=True)
         _check_value("train.learning_rate", self.learning_rate, 0.0, 1.0, lo_open=True)
+        check_int("train.entropy_anneal_iterations", self.entropy_anneal_iterations, 0, 10**9)
         check_int("train.num_learning_epochs", self.num_learning_epochs, 1, 1000)
         check_int("train.num_mini_batches", self.num_mini_batches, 1, 100000)
         _check_value("train.desired_kl", self.desired_kl, 0.0, 10.0, lo_open=True)

@@ -10,9 +10,9 @@ from corridorpush.config import TrainConfig
 from corridorpush.learn.cat import (CAT_EPS, ConstraintsAsTerminations, termination_probability,
                                     update_running_max)
 from corridorpush.learn.modules import ActorCritic, CostCritic
-from corridorpush.learn.ppo import (PPO, cost_surrogate, gaussian_kl, np3o_violation_loss,
-                                    penalty_weight, surrogate_loss, validate_train_config,
-                                    value_loss)
+from corridorpush.learn.ppo import (PPO, cost_surrogate, entropy_weight, gaussian_kl,
+                                    np3o_violation_loss, penalty_weight, surrogate_loss,
+                                    validate_train_config, value_loss)
 from corridorpush.learn.storage import MiniBatch
 
 TOL = 1e-5  # one tolerance for this module
@@ -240,6 +240,38 @@ def test_ppo_update_skips_nonfinite_rollout():
     assert all(torch.equal(a, b) for a, b in zip(before, alg.params))
 
 
+def test_entropy_weight_schedule():
+    assert entropy_weight(0, 0.01, 0.003, 0) == entropy_weight(10 ** 6, 0.01, 0.003, 0) == 0.01
+    assert entropy_weight(0, 0.01, 0.003, 100) == 0.01
+    assert abs(entropy_weight(50, 0.01, 0.003, 100) - 0.0065) < 1e-12
+    assert entropy_weight(100, 0.01, 0.003, 100) == entropy_weight(10 ** 6, 0.01, 0.003, 100)
+    assert entropy_weight(100, 0.01, 0.003, 100) == 0.003
+
+
+def test_ppo_update_anneals_the_entropy_bonus():
+    """The update's loss takes the schedule's value at its iteration: at the end of an anneal to
+    0 it takes the same steps, to the bit, as a learner without the bonus, and other steps than
+    one that keeps it; the value is in the update's output (logged as Loss/entropy_coef)."""
+    kw = dict(num_steps_per_env=6, num_mini_batches=2, num_learning_epochs=2)
+
+    def updated(iteration, **cfg):
+        alg = _ppo(**cfg, **kw)            # the same weights and rollout for every config
+        _fill(alg)
+        return alg, alg.update(iteration=iteration)
+
+    annealed, out = updated(10, entropy_coef=0.05, entropy_coef_final=0.0,
+                            entropy_anneal_iterations=10)
+    plain, out_plain = updated(10, entropy_coef=0.0)
+    kept, out_kept = updated(10, entropy_coef=0.05)
+    assert out["entropy_coef"] == out_plain["entropy_coef"] == 0.0
+    assert out_kept["entropy_coef"] == 0.05
+    assert all(torch.equal(a, b) for a, b in zip(annealed.params, plain.params))
+    assert any(not torch.equal(a, b) for a, b in zip(annealed.params, kept.params))
+    _, out_mid = updated(4, entropy_coef=0.05, entropy_coef_final=0.0,
+                         entropy_anneal_iterations=10)
+    assert abs(out_mid["entropy_coef"] - 0.03) < 1e-12
+
+
 def test_validate_train_config_ranges():
     with pytest.raises(ValueError, match=r"cat_p_max has 5 values .* 2 costs"):
         validate_train_config(TrainConfig(), 2)
@@ -253,4 +285,10 @@ def test_validate_train_config_ranges():
         validate_train_config(TrainConfig(np3o_penalty_growth=0.9), 5)
     with pytest.raises(ValueError, match="constraint_method"):
         validate_train_config(TrainConfig(constraint_method="lagrange"), 5)
+    with pytest.raises(ValueError, match=r"train.entropy_coef_final = -0.1 is outside"):
+        validate_train_config(TrainConfig(entropy_coef_final=-0.1), 5)
+    with pytest.raises(ValueError, match="train.entropy_anneal_iterations must be an integer"):
+        TrainConfig(entropy_anneal_iterations=2.5).validate()
+    with pytest.raises(ValueError, match=r"train.entropy_anneal_iterations = -1 is outside"):
+        TrainConfig(entropy_anneal_iterations=-1).validate()
     assert validate_train_config(TrainConfig(), 5).learning_rate == 1e-3

@@ -237,7 +237,8 @@ def test_cli_train_resume_logs(tmp_path, capsys):
     assert int(rows[-1]["env_steps"]) == 3 * 16 * 8
     for col in ("wall_time", "mean_reward", "collection_time", "learn_time",
                 "corridor_violation", "speed_violation", "Episode/reach", "noise_std",
-                "steps_per_s", "Loss/approx_kl", "Loss/learning_rate", "Loss/kappa"):
+                "steps_per_s", "Loss/approx_kl", "Loss/learning_rate", "Loss/kappa",
+                "Loss/entropy_coef"):
         assert col in rows[0]
     assert all(float(r["Loss/learning_rate"]) > 0 and float(r["noise_std"]) > 0 for r in rows)
     assert 0.0 <= float(rows[-1]["corridor_violation"]) <= 1.0

@@ -38,7 +38,8 @@ from pathlib import Path
 import torch
 
 LOSS_COLUMNS = ("surrogate", "value_function", "cost_value_function", "cost_violation", "entropy",
-                "approx_kl", "clip_fraction", "learning_rate", "kappa", "skipped_updates")
+                "approx_kl", "clip_fraction", "learning_rate", "kappa", "entropy_coef",
+                "skipped_updates")
 """The update's statistics written to ``progress.csv`` as ``Loss/<name>``."""
 
 

@@ -70,6 +70,7 @@ def validate_train_config(cfg: TrainConfig, num_costs: int) -> TrainConfig:
     cost of the env. Raises ValueError naming the field and the allowed range."""
     cfg.validate()
     checks = (("max_grad_norm", 0.0, 1e6, True), ("entropy_coef", 0.0, 1e3, False),
+              ("entropy_coef_final", 0.0, 1e3, False),
               ("value_loss_coef", 0.0, 1e3, False), ("cost_value_loss_coef", 0.0, 1e3, False),
               ("cost_violation_loss_coef", 0.0, 1e3, False), ("weight_decay", 0.0, 1.0, False),
               ("np3o_penalty_init", 0.0, 1e6, True), ("np3o_penalty_max", 0.0, 1e6, True),
@@ -92,6 +93,14 @@ def validate_train_config(cfg: TrainConfig, num_costs: int) -> TrainConfig:
 def penalty_weight(iteration: int, init: float, growth: float, maximum: float) -> float:
     """NP3O kappa_t = min(kappa_max, kappa_0 * growth^t)."""
     return float(min(maximum, init * growth ** float(iteration)))
+
+
+def entropy_weight(iteration: int, start: float, final: float, iterations: int) -> float:
+    """The entropy bonus at ``iteration``: linear from ``start`` (iteration 0) to ``final``
+    (``iterations`` and after); ``iterations`` 0: ``start`` throughout."""
+    if iterations <= 0:
+        return float(start)
+    return float(start + (final - start) * min(1.0, iteration / iterations))
 
 
 def surrogate_loss(log_prob, old_log_prob, advantages, clip: float) -> torch.Tensor:
@@ -173,6 +182,10 @@ class PPO:
         self.kappa = penalty_weight(0, cfg.np3o_penalty_init, cfg.np3o_penalty_growth,
                                     cfg.np3o_penalty_max)
         self._kappa = torch.tensor(self.kappa, dtype=torch.float32, device=self.device)
+        self.entropy_coef = entropy_weight(0, cfg.entropy_coef, cfg.entropy_coef_final,
+                                           cfg.entropy_anneal_iterations)
+        self._entropy_coef = torch.tensor(self.entropy_coef, dtype=torch.float32,
+                                          device=self.device)   # read by a captured update
         want = cfg.graph_update
         if want is None:               # on where it captures
             want = self.device.type == "cuda" and dist is None
@@ -249,7 +262,7 @@ class PPO:
         l_r = surrogate_loss(log_prob, mb.old_log_prob, mb.advantages, cfg.clip_param)
         l_v = value_loss(self.policy.evaluate(mb.critic_obs), mb.values, mb.returns,
                          cfg.clip_param)
-        loss = l_r + cfg.value_loss_coef * l_v - cfg.entropy_coef * entropy
+        loss = l_r + cfg.value_loss_coef * l_v - self._entropy_coef * entropy
         k = self.cost_critic.num_costs
         l_vc = torch.zeros((), device=self.device)
         viol_k = torch.zeros(k, device=self.device)
@@ -270,11 +283,14 @@ class PPO:
 
         Returns mean losses (``surrogate``, ``value_function``, ``entropy``, ``approx_kl``,
         ``clip_fraction``, ``cost_value_function``, ``cost_violation`` and per constraint
-        ``cost_violation_k`` (list)), ``learning_rate``, ``kappa``, ``skipped_updates`` and
-        ``rollout_finite`` (False: non-finite rollout data, the whole update was skipped)."""
+        ``cost_violation_k`` (list)), ``learning_rate``, ``kappa``, ``entropy_coef``,
+        ``skipped_updates`` and ``rollout_finite`` (False: non-finite rollout data, the whole
+        update was skipped)."""
         cfg = self.cfg
         self.kappa = penalty_weight(iteration, cfg.np3o_penalty_init, cfg.np3o_penalty_growth,
                                     cfg.np3o_penalty_max)
+        self.entropy_coef = entropy_weight(iteration, cfg.entropy_coef, cfg.entropy_coef_final,
+                                           cfg.entropy_anneal_iterations)
         k = self.cost_critic.num_costs
         n_updates = cfg.num_learning_epochs * cfg.num_mini_batches
         sums = torch.zeros(6 + k, device=self.device)
@@ -284,6 +300,7 @@ class PPO:
             self.dist.all_reduce_min(finite)
         rollout_finite = bool(finite.item() > 0.5)
         self._kappa.fill_(self.kappa)
+        self._entropy_coef.fill_(self.entropy_coef)
         if rollout_finite:
             if indices is None:
                 indices = self.storage.batch_indices(cfg.num_mini_batches,
@@ -303,7 +320,8 @@ class PPO:
         out = dict(zip(names, means[:6]))
         out["cost_violation_k"] = means[6:]
         out["cost_violation"] = float(sum(means[6:]))
-        out.update(learning_rate=self.learning_rate, kappa=self.kappa, skipped_updates=skipped,
+        out.update(learning_rate=self.learning_rate, kappa=self.kappa,
+                   entropy_coef=self.entropy_coef, skipped_updates=skipped,
                    rollout_finite=rollout_finite)
         return out
 
