@@ -375,7 +375,8 @@ def results_json(models: dict, extra_meta: dict | None = None) -> dict:
 def load_results(path: str | Path) -> dict:
     """The models of a ``results.json`` (or ``.json.gz``) that ``write_reports`` wrote, as
     {name: namespace} with ``cells``, ``meta``, ``trials`` (robot_pose (N, 3), box_pos and goal
-    (N, 2) [m]), ``outcomes`` (arrived, success, first_arrival_time [s], NaN where not arrived)
+    (N, 2) [m]), ``outcomes`` (arrived, success, first_arrival_time [s], NaN where not arrived;
+    final_dist [m], box to goal at the end, or None in files without it)
     and ``trajectories.box_size0`` ((N, 3) [m] or None): what ``markdown_table`` and
     ``breakdowns`` read, so that a saved evaluation is tabulated again without re-running it."""
     import gzip
@@ -413,7 +414,9 @@ def load_results(path: str | Path) -> dict:
                                    goal=col("goal"), corridors=corridors,
                                    local_goals=local_goals),
             outcomes=SimpleNamespace(arrived=col("arrived", bool), success=col("success", bool),
-                                     first_arrival_time=np.array(fa, float)),
+                                     first_arrival_time=np.array(fa, float),
+                                     final_dist=col("final_dist") if all(
+                                         "final_dist" in t for t in tr) else None),
             trajectories=SimpleNamespace(box_size0=sizes))
     return out
 

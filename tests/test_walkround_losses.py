@@ -1,0 +1,73 @@
+"""bench/walkround_losses.py: the walk-round trials a policy lost, sorted by what the box did,
+on hand-made trials (each category, the angle cut, NaN distances) and on a saved evaluation of
+the shipped policy; bad input is refused by name."""
+
+import importlib.util
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SHIPPED = ROOT / "docs" / "sample_eval" / "results_s39.json.gz"
+
+
+def _bench():
+    spec = importlib.util.spec_from_file_location("walkround_losses",
+                                                  ROOT / "bench" / "walkround_losses.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _model(goal_angle_deg, arrived, final_dist):
+    """Robot at the origin facing the box at (1, 0); goals 2 m from the box at the given angles."""
+    a = np.radians(np.asarray(goal_angle_deg, float))
+    n = len(a)
+    box = np.tile([1.0, 0.0], (n, 1))
+    goal = box + 2.0 * np.stack([np.cos(a), np.sin(a)], axis=1)
+    return SimpleNamespace(
+        trials=SimpleNamespace(robot_pose=np.zeros((n, 3)), box_pos=box, goal=goal),
+        outcomes=SimpleNamespace(arrived=np.asarray(arrived, bool),
+                                 final_dist=None if final_dist is None
+                                 else np.asarray(final_dist, float)))
+
+
+def test_categories_and_angle_cut():
+    wl = _bench()
+    m = _model([170, 150, 140, 136, 160, 90, 10],
+               [True, False, False, False, False, False, False],
+               [0.1, 2.05, 2.6, 1.2, np.nan, 5.0, 5.0])
+    out = wl.walkround_losses(m)
+    # the last two are not walk rounds (90 and 10 degrees), whatever the box did
+    assert out == {"trials": 5, "arrived": 1, "never_moved": 2, "pushed_farther": 1,
+                   "closer_short": 1}
+    # a wider cut takes the 90-degree trial in (pushed 3 m farther); a larger "moved" makes the
+    # 0.6 m and 0.8 m changes count as not moved
+    assert wl.walkround_losses(m, min_angle=80.0)["pushed_farther"] == 2
+    assert wl.walkround_losses(m, moved=1.0)["never_moved"] == 4
+
+
+def test_shipped_policy_saved_evaluation():
+    wl = _bench()
+    out = wl.walkround_losses(wl.load_results(SHIPPED)["full"])
+    assert out == {"trials": 267, "arrived": 244, "never_moved": 13, "pushed_farther": 2,
+                   "closer_short": 8}
+
+
+def test_bad_input_is_refused_by_name(tmp_path, capsys):
+    wl = _bench()
+    m = _model([170], [False], [2.0])
+    with pytest.raises(ValueError, match=r"min_angle = 180.0 is outside the allowed range"):
+        wl.walkround_losses(m, min_angle=180.0)
+    with pytest.raises(ValueError, match=r"moved = 0.0 is outside the allowed range"):
+        wl.walkround_losses(m, moved=0.0)
+    with pytest.raises(ValueError, match="no final_dist"):
+        wl.walkround_losses(_model([170], [False], None))
+    assert wl.main([f"x={SHIPPED}:nope"]) == 2
+    assert "has no model 'nope'; it has" in capsys.readouterr().err
+    assert wl.main([f"{SHIPPED}"]) == 2
+    assert "must look like label=path" in capsys.readouterr().err
+    assert wl.main([f"s={SHIPPED}:full", "--out", str(tmp_path)]) == 0
+    assert "| s | 267 | 244 | 13 | 2 | 8 |" in (tmp_path / "walkround.md").read_text()
