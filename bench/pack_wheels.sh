@@ -26,9 +26,11 @@ src=.devwheels
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 if [[ -n ${RESPLIT:-} ]]; then
-  ls $src/q*/site.tar.xz.part* > /dev/null 2>&1 || { echo "RESPLIT=1: no $src/q*/site.tar.xz.part*" >&2; exit 2; }
-  ls $src/q*/site.tar.xz.part* | sort -t q -k2 -n | xargs cat > "$work/site.tar.xz"
-  xz -t "$work/site.tar.xz" || { echo "RESPLIT=1: the q parts do not make one xz tarball" >&2; exit 2; }
+  parts=$(ls $src/q*/site.tar.xz.part* 2> /dev/null | sort -t q -k2 -n) || true
+  [[ -n $parts ]] || { echo "RESPLIT=1: no $src/q*/site.tar.xz.part*" >&2; exit 2; }
+  cat $parts > "$work/site.tar.xz"
+  xz -t "$work/site.tar.xz" 2> /dev/null \
+    || { echo "RESPLIT=1: the q parts do not make one xz tarball" >&2; exit 2; }
 else
 [[ -f $src/p1/stage.sh ]] || { echo "run ../shared/tools/device-wheels first (no $src/p1)" >&2; exit 2; }
 index=$(ls $src/p*/index.txt)

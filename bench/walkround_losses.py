@@ -92,8 +92,9 @@ def main(argv=None) -> int:
     except ValueError as e:
         print(f"walkround_losses: {e}", file=sys.stderr)
         return 2
-    lines = [f"Trials with the goal {args.min_angle:g}-180 degrees off that did not arrive, by "
-             f"the box's change of distance to the goal (more than {args.moved:g} m)\n",
+    lines = [f"Lost walk rounds: trials with the goal {args.min_angle:g}-180 degrees off that did "
+             "not arrive,", f"by the box's change of distance to the goal (more than "
+             f"{args.moved:g} m)\n",
              "| model | trials | arrived | never moved | pushed farther | closer, short |",
              "|---|---:|---:|---:|---:|---:|"]
     for r in rows:
