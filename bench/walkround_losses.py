@@ -18,7 +18,15 @@ or ``report``; the model is needed where the file holds several):
     python bench/walkround_losses.py g46=docs/sample_eval/results_s50_g46at30.json.gz \\
         shipped=docs/sample_eval/results_s39.json.gz:full --out /tmp/walkround
 
-Nothing is simulated; a file written before ``final_dist`` was saved is refused by name.
+Nothing is simulated there; a file written before ``final_dist`` was saved is refused by name.
+With ``--checkpoint label=path`` the bench evaluates a policy on Table XI instead (``--trials``
+a cell, ``--seed``; about 2.5 minutes for 72 on one core) and adds, from the recorded paths, how
+the robot moved in the trials it lost unmoved against the ones it won (``approach``): whether its
+base came within 0.2 m of the pushing stance (``report.stance_room``'s point behind the box, on
+the line to C0's local goal), its closest approach to that stance and to the box's centre, its
+path length, and the share of steps with its corridor cost on:
+
+    python bench/walkround_losses.py --checkpoint g46=runs/g46/model_6100.pt --trials 72
 """
 
 from __future__ import annotations
@@ -26,37 +34,94 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
-from corridorpush.evaluation.report import goal_angles, load_results, write_result_files
+from corridorpush.evaluation.report import (STANCE_OFFSET, goal_angles, load_results,
+                                            write_result_files)
 
 CATEGORIES = ("never_moved", "pushed_farther", "closer_short")
+
+
+def _change(trials, outcomes, min_angle: float):
+    """(behind (N,) bool, change (N,) [m]): the walk-round trials, and the box's change of
+    distance to the goal from start to end (> 0: farther; 0 where there is no final distance,
+    NaN in a saved file or inf in a fresh evaluation)."""
+    start = np.linalg.norm(np.asarray(trials.goal, float) - np.asarray(trials.box_pos, float),
+                           axis=1)
+    final = np.asarray(outcomes.final_dist, float)
+    return goal_angles(trials) >= min_angle, np.where(np.isfinite(final), final - start, 0.0)
 
 
 def walkround_losses(model, min_angle: float = 135.0, moved: float = 0.1) -> dict:
     """Counts over the trials with a goal angle of at least ``min_angle`` [deg]: ``trials``,
     ``arrived``, and the ones not arrived by ``CATEGORIES`` (``moved`` [m], see the module
-    docstring; a trial with no final distance, NaN, counts as ``never_moved``). ``model``: a
-    namespace of ``report.load_results``."""
+    docstring; a trial with no final distance counts as ``never_moved``). ``model``: a
+    namespace of ``report.load_results`` (or trials and outcomes of a fresh evaluation)."""
     if not 0.0 <= min_angle < 180.0:
         raise ValueError(f"min_angle = {min_angle} is outside the allowed range [0, 180) deg")
     if not 0.0 < moved <= 5.0:
         raise ValueError(f"moved = {moved} is outside the allowed range (0, 5] m")
-    final = model.outcomes.final_dist
-    if final is None:
+    if getattr(model.outcomes, "final_dist", None) is None:
         raise ValueError("the results file has no final_dist per trial (written before it was "
                          "saved): evaluate the policy again")
-    tr = model.trials
-    start = np.linalg.norm(np.asarray(tr.goal, float) - np.asarray(tr.box_pos, float), axis=1)
-    behind = goal_angles(tr) >= min_angle
+    behind, change = _change(model.trials, model.outcomes, min_angle)
     arrived = np.asarray(model.outcomes.arrived, bool)
     lost = behind & ~arrived
-    change = np.nan_to_num(np.asarray(final, float) - start, nan=0.0)   # > 0: farther
     return {"trials": int(behind.sum()), "arrived": int((behind & arrived).sum()),
             "never_moved": int((lost & (np.abs(change) <= moved)).sum()),
             "pushed_farther": int((lost & (change > moved)).sum()),
             "closer_short": int((lost & (change < -moved)).sum())}
+
+
+def approach(trials, outcomes, traj, min_angle: float = 135.0, moved: float = 0.1,
+             near: float = 0.2) -> dict:
+    """How the robot moved in the walk-round trials, for the ones lost with the box unmoved
+    (``never_moved``) and the ones that arrived (``arrived``): ``n``; ``near_stance``, trials
+    whose base came within ``near`` [m] of the pushing stance at some step; medians of the
+    closest approach to the stance and to the box's centre and of the base's path length [m];
+    ``cost_out_pct``, the mean share [%] of steps with the robot's corridor cost on.
+    ``trials``: protocol.TrialSet (box_pos, goal, robot_pose, local_goals); ``outcomes``:
+    metrics.Outcomes; ``traj``: metrics.Trajectories (base_xy, box_xy (T, N, 2), box_xy0,
+    box_size0, robot_cost_out)."""
+    behind, change = _change(trials, outcomes, min_angle)
+    arrived = np.asarray(outcomes.arrived, bool)
+    still = behind & ~arrived & (np.abs(change) <= moved)
+    box0 = np.asarray(traj.box_xy0, float)
+    g0 = np.asarray(trials.local_goals, float)[:, 0]
+    u = g0 - box0
+    u = u / np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-12)
+    half = 0.5 * np.max(np.asarray(traj.box_size0, float)[:, :2], axis=1)
+    stance = box0 - (half + STANCE_OFFSET)[:, None] * u
+    base, boxes = np.asarray(traj.base_xy, float), np.asarray(traj.box_xy, float)
+    out = {}
+    for name, mask in (("never_moved", still), ("arrived", behind & arrived)):
+        i = np.flatnonzero(mask)
+        if not len(i):
+            out[name] = {"n": 0}
+            continue
+        to_stance = np.linalg.norm(base[:, i] - stance[i][None], axis=-1).min(axis=0)
+        to_box = np.linalg.norm(base[:, i] - boxes[:, i], axis=-1).min(axis=0)
+        path = np.linalg.norm(np.diff(base[:, i], axis=0), axis=-1).sum(axis=0)
+        out[name] = {"n": int(len(i)), "near_stance": int((to_stance < near).sum()),
+                     "stance_m": float(np.median(to_stance)), "box_m": float(np.median(to_box)),
+                     "path_m": float(np.median(path)),
+                     "cost_out_pct": float(100.0 * np.asarray(traj.robot_cost_out)[:, i].mean())}
+    return out
+
+
+def _evaluate(spec: str, trials: int, seed: int):
+    from corridorpush.evaluation import harness
+    if "=" not in spec:
+        raise ValueError(f"--checkpoint {spec!r} must look like label=path")
+    label, path = spec.split("=", 1)
+    if not Path(path).exists():
+        raise ValueError(f"--checkpoint {label}={path}: no such file")
+    r = harness.evaluate(harness.checkpoint_policy(path, "cpu"),
+                         harness.checkpoint_eval_config(path), trials=trials, device="cpu",
+                         seed=seed)
+    return label, r
 
 
 def _model(spec: str):
@@ -77,18 +142,32 @@ def _model(spec: str):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], allow_abbrev=False)
-    ap.add_argument("results", nargs="+", help="label=path or label=path:model")
+    ap.add_argument("results", nargs="*", help="label=path or label=path:model")
     ap.add_argument("--min-angle", type=float, default=135.0,
                     help="lowest goal angle [deg] of a walk-round trial")
     ap.add_argument("--moved", type=float, default=0.1,
                     help="box-to-goal change [m] below which the box counts as not moved")
+    ap.add_argument("--checkpoint", nargs="+", default=[],
+                    help="label=path: evaluate these policies (CPU) and add how the robot moved")
+    ap.add_argument("--trials", type=int, default=72, help="trials a Table XI cell (--checkpoint)")
+    ap.add_argument("--seed", type=int, default=0, help="the trials' seed (--checkpoint)")
     ap.add_argument("--out", default=None, help="folder for walkround.md and walkround.json")
     args = ap.parse_args(argv)
-    rows = []
+    rows, moves = [], []
     try:
+        if not args.results and not args.checkpoint:
+            raise ValueError("give results files (label=path[:model]) or --checkpoint label=path")
+        if args.checkpoint and not 1 <= args.trials <= 1000:
+            raise ValueError(f"--trials = {args.trials} is outside the allowed range [1, 1000]")
         for spec in args.results:
             label, model = _model(spec)
             rows.append({"label": label, **walkround_losses(model, args.min_angle, args.moved)})
+        for spec in args.checkpoint:
+            label, r = _evaluate(spec, args.trials, args.seed)
+            m = SimpleNamespace(trials=r.trials, outcomes=r.outcomes)
+            rows.append({"label": label, **walkround_losses(m, args.min_angle, args.moved)})
+            moves.append({"label": label, **approach(r.trials, r.outcomes, r.trajectories,
+                                                     args.min_angle, args.moved)})
     except ValueError as e:
         print(f"walkround_losses: {e}", file=sys.stderr)
         return 2
@@ -100,11 +179,24 @@ def main(argv=None) -> int:
     for r in rows:
         lines.append(f"| {r['label']} | {r['trials']} | {r['arrived']} | "
                      + " | ".join(str(r[c]) for c in CATEGORIES) + " |")
+    if moves:
+        lines += ["", "How the robot moved (medians; near: base within 0.2 m of the pushing "
+                  "stance at some step)\n",
+                  "| model | outcome | n | near stance | to stance [m] | to box [m] | path [m] "
+                  "| corridor cost on [%] |", "|---|---|---:|---:|---:|---:|---:|---:|"]
+        for mv in moves:
+            for name in ("never_moved", "arrived"):
+                a = mv[name]
+                cells = ([str(a["near_stance"])] + [f"{a[k]:.2f}" for k in
+                                                    ("stance_m", "box_m", "path_m")]
+                         + [f"{a['cost_out_pct']:.1f}"]) if a["n"] else ["-"] * 5
+                lines.append(f"| {mv['label']} | {name.replace('_', ' ')} | {a['n']} | "
+                             + " | ".join(cells) + " |")
     print("\n".join(lines))
     if args.out:
-        write_result_files(Path(args.out), "walkround", {"min_angle": args.min_angle,
-                                                         "moved": args.moved, "rows": rows},
-                           lines)
+        write_result_files(Path(args.out), "walkround", {
+            "min_angle": args.min_angle, "moved": args.moved, "rows": rows, "moves": moves},
+            lines)
     return 0
 
 

@@ -1,6 +1,7 @@
 """bench/walkround_losses.py: the walk-round trials a policy lost, sorted by what the box did,
-on hand-made trials (each category, the angle cut, NaN distances) and on a saved evaluation of
-the shipped policy; bad input is refused by name."""
+on hand-made trials (each category, the angle cut, NaN and inf distances) and on a saved
+evaluation of the shipped policy; how the robot moved, on hand-made paths; bad input is refused
+by name."""
 
 import importlib.util
 from pathlib import Path
@@ -71,3 +72,40 @@ def test_bad_input_is_refused_by_name(tmp_path, capsys):
     assert "must look like label=path" in capsys.readouterr().err
     assert wl.main([f"s={SHIPPED}:full", "--out", str(tmp_path)]) == 0
     assert "| s | 267 | 244 | 13 | 2 | 8 |" in (tmp_path / "walkround.md").read_text()
+
+
+def test_approach_on_hand_made_paths():
+    """Two walk rounds: robot at the origin, box at (1, 0), goal at (-1, 0) (180 degrees), so the
+    pushing stance is on the box's far side at (1.4, 0) (half size 0.25 + 0.15 from its centre).
+    One is won, its base walking round to the stance; one is lost with the box where it was, its
+    base pacing at x 0-0.5 with its corridor cost on in 2 of its 4 steps."""
+    wl = _bench()
+    m = _model([180, 180], [True, False], [0.1, 2.0])
+    m.trials.local_goals = m.trials.goal[:, None, :]          # one corridor: g0 is the goal
+    won = np.array([[0.0, 0.0], [1.0, 0.6], [1.5, 0.05], [1.45, 0.0]])
+    lost = np.array([[0.0, 0.0], [0.5, 0.0], [0.0, 0.0], [0.5, 0.0]])
+    traj = SimpleNamespace(base_xy=np.stack([won, lost], axis=1),
+                           box_xy=np.tile([1.0, 0.0], (4, 2, 1)),
+                           box_xy0=np.tile([1.0, 0.0], (2, 1)),
+                           box_size0=np.tile([0.5, 0.3, 0.3], (2, 1)),
+                           robot_cost_out=np.array([[0, 0], [0, 1], [0, 1], [0, 0]], bool))
+    out = wl.approach(m.trials, m.outcomes, traj)
+    a, s = out["arrived"], out["never_moved"]
+    assert a["n"] == s["n"] == 1
+    assert a["near_stance"] == 1 and abs(a["stance_m"] - 0.05) < 1e-9
+    assert s["near_stance"] == 0 and abs(s["stance_m"] - 0.9) < 1e-9
+    assert abs(s["box_m"] - 0.5) < 1e-9 and abs(s["path_m"] - 1.5) < 1e-9
+    assert s["cost_out_pct"] == 50.0 and a["cost_out_pct"] == 0.0
+    # a fresh evaluation marks a trial with no valid step by inf: not moved, as NaN in a file
+    m2 = _model([170], [False], [np.inf])
+    assert wl.walkround_losses(m2)["never_moved"] == 1
+
+
+def test_command_line_refusals(capsys):
+    wl = _bench()
+    assert wl.main([]) == 2
+    assert "give results files" in capsys.readouterr().err
+    assert wl.main(["--checkpoint", "x=/nonexistent.pt"]) == 2
+    assert "--checkpoint x=/nonexistent.pt: no such file" in capsys.readouterr().err
+    assert wl.main(["--checkpoint", "x=/nonexistent.pt", "--trials", "0"]) == 2
+    assert "--trials = 0 is outside the allowed range [1, 1000]" in capsys.readouterr().err
