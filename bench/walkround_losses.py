@@ -38,7 +38,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from corridorpush.evaluation.report import (STANCE_OFFSET, goal_angles, load_results,
+from corridorpush.evaluation.report import (goal_angles, load_results, stance_point,
                                             write_result_files)
 
 CATEGORIES = ("never_moved", "pushed_farther", "closer_short")
@@ -88,12 +88,8 @@ def approach(trials, outcomes, traj, min_angle: float = 135.0, moved: float = 0.
     behind, change = _change(trials, outcomes, min_angle)
     arrived = np.asarray(outcomes.arrived, bool)
     still = behind & ~arrived & (np.abs(change) <= moved)
-    box0 = np.asarray(traj.box_xy0, float)
-    g0 = np.asarray(trials.local_goals, float)[:, 0]
-    u = g0 - box0
-    u = u / np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-12)
-    half = 0.5 * np.max(np.asarray(traj.box_size0, float)[:, :2], axis=1)
-    stance = box0 - (half + STANCE_OFFSET)[:, None] * u
+    stance = stance_point(traj.box_xy0, np.asarray(trials.local_goals, float)[:, 0],
+                          traj.box_size0)
     base, boxes = np.asarray(traj.base_xy, float), np.asarray(traj.box_xy, float)
     out = {}
     for name, mask in (("never_moved", still), ("arrived", behind & arrived)):

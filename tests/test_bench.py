@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from bench_module import load_bench
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -401,11 +402,7 @@ def test_reward_landscape_follows_table_iv(tmp_path):
 
 
 def _handoff_probe():
-    spec = importlib.util.spec_from_file_location("handoff_probe",
-                                                  ROOT / "bench" / "handoff_probe.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_bench("handoff_probe")
 
 
 def test_handoff_probe_classifies_steps_outside():

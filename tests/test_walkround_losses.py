@@ -3,23 +3,19 @@ on hand-made trials (each category, the angle cut, NaN and inf distances) and on
 evaluation of the shipped policy; how the robot moved, on hand-made paths; bad input is refused
 by name."""
 
-import importlib.util
 from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from bench_module import load_bench
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "docs" / "sample_eval" / "results_s39.json.gz"
 
 
 def _bench():
-    spec = importlib.util.spec_from_file_location("walkround_losses",
-                                                  ROOT / "bench" / "walkround_losses.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_bench("walkround_losses")
 
 
 def _model(goal_angle_deg, arrived, final_dist):

@@ -225,14 +225,20 @@ def stance_room(trials, box_size, offset: float = STANCE_OFFSET) -> np.ndarray:
     edges, positive inside. Negative: the robot cannot push the box straight at g0 without
     leaving C0 (it must push at a slant first, or leave). ``trials``: box_pos (N, 2),
     corridors (N, S, 4, 2) CCW, local_goals (N, S, 2); ``box_size``: (N, 3) edge lengths."""
-    box = np.asarray(trials.box_pos, float)
-    g0 = np.asarray(trials.local_goals, float)[:, 0]
-    c0 = np.asarray(trials.corridors, float)[:, 0]
+    p = stance_point(trials.box_pos, np.asarray(trials.local_goals, float)[:, 0], box_size,
+                     offset)
+    return -edge_distances(p, np.asarray(trials.corridors, float)[:, 0]).max(axis=-1)
+
+
+def stance_point(box_pos, goal, box_size, offset: float = STANCE_OFFSET) -> np.ndarray:
+    """(N, 2) [m]: where the robot's base stands to push each box straight at ``goal`` (N, 2),
+    ``box - (h + offset) unit(goal - box)`` (h: half the box's larger planar edge of
+    ``box_size`` (N, 3))."""
+    box = np.asarray(box_pos, float)
     half = 0.5 * np.max(np.asarray(box_size, float).reshape(len(box), -1)[:, :2], axis=1)
-    u = g0 - box
+    u = np.asarray(goal, float) - box
     u = u / np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-12)
-    p = box - (half + float(offset))[:, None] * u
-    return -edge_distances(p, c0).max(axis=-1)
+    return box - (half + float(offset))[:, None] * u
 
 
 def stance_table(models: dict, bins=STANCE_BINS) -> str | None:
