@@ -1,7 +1,6 @@
 """bench/env_steps.py on CPU Warp, tiny: the sanity check runs, every column and the stage split
 are filled, and a variant is timed in the same run."""
 
-import importlib.util
 import json
 from pathlib import Path
 
@@ -13,9 +12,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _bench():
-    spec = importlib.util.spec_from_file_location("env_steps", ROOT / "bench" / "env_steps.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_bench("env_steps")
     return mod
 
 
@@ -67,10 +64,7 @@ def test_bench_command_passes_options_through(capsys):
 def test_profile_step_cpu(tmp_path):
     """bench/profile_step.py runs on CPU (no CUDA activity to time: an empty kernel table) and
     writes its report; the stage of a kernel comes from its name."""
-    spec = importlib.util.spec_from_file_location("profile_step",
-                                                  ROOT / "bench" / "profile_step.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_bench("profile_step")
     assert mod.main(["--device", "cpu", "--envs", "2", "--steps", "1", "--terrain", "flat",
                      "--out", str(tmp_path)]) == 0
     data = json.loads((tmp_path / "profile.json").read_text())
@@ -89,10 +83,7 @@ def test_profile_train_cpu(tmp_path):
     steps alone, the collection and the update are timed, then with the graphed update and the
     static rollout, and the profiled iteration's top operators listed (no CUDA rows on a CPU);
     bad arguments are refused by name."""
-    spec = importlib.util.spec_from_file_location("profile_train",
-                                                  ROOT / "bench" / "profile_train.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_bench("profile_train")
     assert mod.main(["--device", "cpu", "--envs", "2", "--iterations", "1",
                      "--checkpoint", str(ROOT / "corridorpush" / "policies" / "full.pt"),
                      "--set", "sim.corridor.curriculum=false", "--set", "train.num_steps_per_env=4",
@@ -118,10 +109,7 @@ def test_profile_train_cpu(tmp_path):
 def test_protocol_probe_cpu(tmp_path):
     """bench/protocol_probe.py: one Table XI cell per protocol variant with the shipped policy
     (2 trials, 1 s episodes on CPU); bad input stops with the parameter named."""
-    spec = importlib.util.spec_from_file_location("protocol_probe",
-                                                  ROOT / "bench" / "protocol_probe.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_bench("protocol_probe")
     assert mod.main(["--trials", "2", "--variants", "paper", "axis", "--episode-s", "1",
                      "--out", str(tmp_path)]) == 0
     rows = json.loads((tmp_path / "probe.json").read_text())
@@ -149,9 +137,7 @@ def test_probes_run_the_evaluation_config(tmp_path, monkeypatch):
                          ("snapshot_curve", ["--snapshots", str(ROOT / "corridorpush" / "policies"
                                                                 / "full.pt"),
                                              "--out", str(tmp_path)])):
-        spec = importlib.util.spec_from_file_location(script, ROOT / "bench" / f"{script}.py")
-        mod = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(mod)
+        mod = load_bench(script)
         with pytest.raises(RuntimeError, match="stop here"):
             mod.main(argv)
     for cfg in seen:
@@ -163,9 +149,7 @@ def test_probes_run_the_evaluation_config(tmp_path, monkeypatch):
 def test_task_probe_cpu(tmp_path):
     """bench/task_probe.py: the shipped policy on straight and L-shaped training tasks (2 envs,
     1 s); the counts are bounded by the env count; bad input names the parameter."""
-    spec = importlib.util.spec_from_file_location("task_probe", ROOT / "bench" / "task_probe.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_bench("task_probe")
     assert mod.main(["--envs", "2", "--episode-s", "1", "--out", str(tmp_path)]) == 0
     rows = json.loads((tmp_path / "task_probe.json").read_text())["rows"]
     assert [r["corner_fraction"] for r in rows] == [0.0, 1.0]
@@ -185,9 +169,7 @@ def test_stance_room_bench_cpu(tmp_path):
     shipped policy's, its four bins summing to 100 %) and of training resets (8 envs); with the
     full walk-round clearance no training stance lies outside its corridor; bad input names the
     parameter."""
-    spec = importlib.util.spec_from_file_location("stance_room", ROOT / "bench" / "stance_room.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_bench("stance_room")
     assert mod.main(["--envs", "8", "--resets", "1", "--out", str(tmp_path)]) == 0
     rows = json.loads((tmp_path / "stance_room.json").read_text())["rows"]
     assert rows[0]["n"] == 1296 and len(rows) == 6
@@ -206,10 +188,7 @@ def test_stance_room_bench_cpu(tmp_path):
 def test_lineage_curve_reads_the_saved_evaluations(tmp_path):
     """bench/lineage_curve.py: one row per shipped Full policy, all on the same 1 296 trials, the
     last at the shipped policy's clock; a hand-worked row; a missing model names the file."""
-    spec = importlib.util.spec_from_file_location("lineage_curve",
-                                                  ROOT / "bench" / "lineage_curve.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_bench("lineage_curve")
     assert mod.main(["--out", str(tmp_path / "lineage.png")]) == 0
     assert (tmp_path / "lineage.png").stat().st_size > 10_000
     rows = mod.lineage_rows()
@@ -251,10 +230,7 @@ def test_actor_snapshot_and_snapshot_curve(tmp_path):
     assert torch.equal(load_policy(tmp_path / "full_it.pt")(x), load_policy(src)(x))
     with tarfile.open(tmp_path / "s.tgz", "w:gz") as tf:
         tf.add(tmp_path / "full_it.pt", arcname="full_it.pt")
-    spec = importlib.util.spec_from_file_location("snapshot_curve",
-                                                  ROOT / "bench" / "snapshot_curve.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_bench("snapshot_curve")
     out = tmp_path / "curve"
     assert mod.main(["--snapshots", str(tmp_path / "s.tgz"), str(src), "--trials", "1",
                      "--sizes", "0.3", "--levels", "1", "--episode-s", "0.5",
@@ -321,9 +297,7 @@ def test_aot_cache_builds_cuda_binaries_without_a_gpu(tmp_path, monkeypatch):
     import tarfile
 
     import warp as wp
-    spec = importlib.util.spec_from_file_location("aot_cache", ROOT / "bench" / "aot_cache.py")
-    aot = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(aot)
+    aot = load_bench("aot_cache")
     wp.init()   # first, so that Warp's own cache set-up does not rewrite the folder set here
     monkeypatch.setattr(wp.config, "kernel_cache_dir", str(tmp_path / "cache" / wp.__version__))
 
@@ -376,10 +350,7 @@ def test_reward_landscape_follows_table_iv(tmp_path):
     and 2 exp(0) at the pushing stance, r9 is 2 at both (robot, box and goal on one line), and
     the position terms pay more at the stance than at the start."""
     import math
-    spec = importlib.util.spec_from_file_location("reward_landscape",
-                                                  ROOT / "bench" / "reward_landscape.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_bench("reward_landscape")
     assert mod.main(["--angles", "180", "90", "0", "--out", str(tmp_path)]) == 0
     res = json.loads((tmp_path / "landscape.json").read_text())
     rows = {(r["heading"], r["label"]): r for r in res["rows"]}

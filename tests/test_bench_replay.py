@@ -3,23 +3,17 @@ update and the toy training, eager against the static-step learner), and bench/r
 (the replay check, the lockstep check and the Sim's echo pass on a faithful env and fail where a
 replay goes stale or the Sim applies stale actions)."""
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
-
-ROOT = Path(__file__).resolve().parents[1]
+from bench_module import load_bench
 
 
 def test_update_bench_cpu(tmp_path, monkeypatch):
     """bench/update_bench.py (torch only) on CPU at 8 envs: both updates timed, the replay check
     passes where the two learners start alike and fails where their weights differ, and bad
     arguments are refused by name."""
-    spec = importlib.util.spec_from_file_location("update_bench",
-                                                  ROOT / "bench" / "update_bench.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_bench("update_bench")
     assert mod.main(["--device", "cpu", "--envs", "8", "--updates", "1",
                      "--out", str(tmp_path)]) == 0
     r = json.loads((tmp_path / "update_bench.json").read_text())
@@ -43,10 +37,7 @@ def test_graph_train_check_cpu(tmp_path, monkeypatch):
     """bench/graph_train_check.py on CPU (toy task, 8 envs, 2 + 1 iterations through a
     checkpoint): the two runs' records agree, as does the eager control run, and a run of another
     seed fails the check."""
-    spec = importlib.util.spec_from_file_location("graph_train_check",
-                                                  ROOT / "bench" / "graph_train_check.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_bench("graph_train_check")
     assert mod.main(["--device", "cpu", "--envs", "8", "--iterations", "2",
                      "--resume-iterations", "1", "--out", str(tmp_path)]) == 0
     r = json.loads((tmp_path / "graph_train_check.json").read_text())
@@ -68,10 +59,7 @@ def test_replay_check_cpu(tmp_path, monkeypatch, capsys):
     """bench/replay_check.py on CPU (4 envs, iterations of 4 steps): the eager and the graphed
     modes choose the first learner's actions to the bit through a checkpoint and a new runner;
     a replay handed out one step late (a stale read) fails the check at its first stale step."""
-    spec = importlib.util.spec_from_file_location("replay_check",
-                                                  ROOT / "bench" / "replay_check.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_bench("replay_check")
     argv = ["--device", "cpu", "--envs", "4", "--set", "train.num_steps_per_env=4", "--set",
             "sim.terrain.kind=flat"]
     assert mod.main(argv + ["--iterations", "2", "--resume-at", "1", "--modes", "eager",
