@@ -27,6 +27,14 @@ the line to C0's local goal), its closest approach to that stance and to the box
 path length, and the share of steps with its corridor cost on:
 
     python bench/walkround_losses.py --checkpoint g46=runs/g46/model_6100.pt --trials 72
+
+Where a results file holds the corridors and box sizes, the bench also sorts the walk-round
+trials by their **path room** (``path_room``): the most depth inside C0 that the robot's base
+can keep on its way from the spawn round the box to the pushing stance (the bottleneck of the
+best path on a grid, the box's centre kept at the stance's distance). Below
+``cost.corridor_buffer`` (0.05 m in the shipped config) every walk round to the stance puts the
+base inside the buffer, where the corridor cost is on; each row gives, per bin of
+``PATH_BINS``, the trials lost with the box unmoved and the trials in the bin.
 """
 
 from __future__ import annotations
@@ -38,10 +46,83 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from corridorpush.evaluation.report import (goal_angles, load_results, stance_point,
-                                            write_result_files)
+from corridorpush.evaluation.planner import edge_distances
+from corridorpush.evaluation.report import (STANCE_OFFSET, goal_angles, load_results,
+                                            stance_point, write_result_files)
 
 CATEGORIES = ("never_moved", "pushed_farther", "closer_short")
+PATH_BINS = (-np.inf, 0.05, 0.1, 0.2, 0.3, np.inf)
+"""Edges [m] of the path-room breakdown: into the buffer (below 0.05 m), 0.05 m-wide to 0.1 m,
+tight, and roomy."""
+
+
+def path_room(start, box, half: float, stance, corridor, res: float = 0.025) -> float:
+    """The path room [m] of one walk round: the largest depth d inside the convex CCW polygon
+    ``corridor`` (4, 2) such that the robot's base can go from ``start`` (2,) to ``stance`` (2,)
+    on a grid of ``res`` [m] (8-connected) keeping at least d from every edge and at least
+    ``half + STANCE_OFFSET`` (the stance's own distance, ``half`` [m] being half the box's larger
+    planar edge) from the box's centre ``box`` (2,). -inf where no such path exists; never
+    more than the depth at the stance's grid cell (about ``report.stance_room``)."""
+    if not 0.005 <= res <= 0.2:
+        raise ValueError(f"res = {res} is outside the allowed range [0.005, 0.2] m")
+    v = np.asarray(corridor, float)
+    lo, hi = v.min(axis=0) - res, v.max(axis=0) + res
+    xs, ys = np.arange(lo[0], hi[0] + res, res), np.arange(lo[1], hi[1] + res, res)
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    depth = -edge_distances(np.stack([gx, gy], -1).reshape(-1, 2), v).max(-1).reshape(gx.shape)
+    reach = half + STANCE_OFFSET - 0.75 * res          # the stance's own cell stays free
+    val = np.where(np.hypot(gx - box[0], gy - box[1]) >= reach, depth, -np.inf)
+
+    def cell(p):
+        return (int(np.clip(round((p[0] - xs[0]) / res), 0, len(xs) - 1)),
+                int(np.clip(round((p[1] - ys[0]) / res), 0, len(ys) - 1)))
+
+    s, g = cell(start), cell(stance)
+    best = np.full(gx.shape, -np.inf)
+    best[s] = val[s]
+    nx, ny = gx.shape
+    for _ in range(gx.size):                          # widest path: relax until nothing moves
+        pad = np.pad(best, 1, constant_values=-np.inf)
+        nb = best.copy()
+        for dx in (0, 1, 2):
+            for dy in (0, 1, 2):
+                nb = np.maximum(nb, pad[dx:dx + nx, dy:dy + ny])
+        new = np.minimum(nb, val)
+        new[s] = val[s]
+        if np.array_equal(new, best):
+            break
+        best = new
+    return float(best[g])
+
+
+def path_rooms(model, min_angle: float = 135.0, moved: float = 0.1, bins=PATH_BINS) -> dict:
+    """Per bin of ``bins`` [m] of ``path_room`` over the walk-round trials of ``model`` (as in
+    ``walkround_losses``; its trials need corridors and local goals, its ``trajectories`` the
+    box sizes): ``trials``, ``never_moved``, ``arrived`` (lists, one entry a bin), and
+    ``rooms`` [m], each walk-round trial's path room. None where the file lacks them."""
+    tr, sizes = model.trials, getattr(model.trajectories, "box_size0", None)
+    if sizes is None or getattr(tr, "corridors", None) is None:
+        return None
+    edges = np.asarray(bins, float)
+    if edges.ndim != 1 or len(edges) < 2 or np.any(np.diff(edges) <= 0):
+        raise ValueError(f"path_rooms: bins = {list(bins)} must rise")
+    behind, change = _change(tr, model.outcomes, min_angle)
+    i = np.flatnonzero(behind)
+    corridors, goals = np.asarray(tr.corridors, float), np.asarray(tr.local_goals, float)
+    sizes = np.asarray(sizes, float)
+    stance = stance_point(tr.box_pos, goals[:, 0], sizes)
+    half = 0.5 * sizes[:, :2].max(axis=1)
+    start, box = np.asarray(tr.robot_pose, float)[:, :2], np.asarray(tr.box_pos, float)
+    rooms = np.array([path_room(start[k], box[k], half[k], stance[k], corridors[k, 0])
+                      for k in i])
+    b = np.digitize(rooms, edges[1:-1])                # bin k: edges[k] <= room < edges[k + 1]
+    arrived = np.asarray(model.outcomes.arrived, bool)[i]
+    still = ~arrived & (np.abs(change[i]) <= moved)
+    n = len(edges) - 1
+    return {"bins": [float(e) for e in edges], "rooms": rooms,
+            "trials": [int((b == k).sum()) for k in range(n)],
+            "never_moved": [int((still & (b == k)).sum()) for k in range(n)],
+            "arrived": [int((arrived & (b == k)).sum()) for k in range(n)]}
 
 
 def _change(trials, outcomes, min_angle: float):
@@ -136,6 +217,24 @@ def _model(spec: str):
     return label, models[name]
 
 
+def _room_lines(rooms) -> list[str]:
+    """The path-room table: per model and bin, walk rounds lost unmoved / arrived / trials."""
+    known = [(k, v) for k, v in rooms if v is not None]
+    if not known:
+        return []
+    e = known[0][1]["bins"]
+    heads = [f"< {e[1]:g}" if k == 0 else f">= {e[k]:g}" if k == len(e) - 2
+             else f"{e[k]:g}-{e[k + 1]:g}" for k in range(len(e) - 1)]
+    out = ["", "By path room [m]: the most depth in C0 the base can keep walking round the box",
+           "to the pushing stance (entries: never moved / arrived / trials)\n",
+           "| model | " + " | ".join(heads) + " |", "|---|" + "---:|" * len(heads)]
+    for label, v in rooms:
+        cells = (f"{a} / {b} / {n}" for a, b, n in zip(v["never_moved"], v["arrived"], v["trials"])
+                 ) if v is not None else ["-"] * len(heads)
+        out.append(f"| {label} | " + " | ".join(cells) + " |")
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], allow_abbrev=False)
     ap.add_argument("results", nargs="*", help="label=path or label=path:model")
@@ -149,7 +248,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0, help="the trials' seed (--checkpoint)")
     ap.add_argument("--out", default=None, help="folder for walkround.md and walkround.json")
     args = ap.parse_args(argv)
-    rows, moves = [], []
+    rows, moves, rooms = [], [], []
     try:
         if not args.results and not args.checkpoint:
             raise ValueError("give results files (label=path[:model]) or --checkpoint label=path")
@@ -158,10 +257,12 @@ def main(argv=None) -> int:
         for spec in args.results:
             label, model = _model(spec)
             rows.append({"label": label, **walkround_losses(model, args.min_angle, args.moved)})
+            rooms.append((label, path_rooms(model, args.min_angle, args.moved)))
         for spec in args.checkpoint:
             label, r = _evaluate(spec, args.trials, args.seed)
-            m = SimpleNamespace(trials=r.trials, outcomes=r.outcomes)
+            m = SimpleNamespace(trials=r.trials, outcomes=r.outcomes, trajectories=r.trajectories)
             rows.append({"label": label, **walkround_losses(m, args.min_angle, args.moved)})
+            rooms.append((label, path_rooms(m, args.min_angle, args.moved)))
             moves.append({"label": label, **approach(r.trials, r.outcomes, r.trajectories,
                                                      args.min_angle, args.moved)})
     except ValueError as e:
@@ -188,11 +289,12 @@ def main(argv=None) -> int:
                          + [f"{a['cost_out_pct']:.1f}"]) if a["n"] else ["-"] * 5
                 lines.append(f"| {mv['label']} | {name.replace('_', ' ')} | {a['n']} | "
                              + " | ".join(cells) + " |")
+    lines += _room_lines(rooms)
     print("\n".join(lines))
     if args.out:
         write_result_files(Path(args.out), "walkround", {
-            "min_angle": args.min_angle, "moved": args.moved, "rows": rows, "moves": moves},
-            lines)
+            "min_angle": args.min_angle, "moved": args.moved, "rows": rows, "moves": moves,
+            "path_rooms": {k: v for k, v in rooms if v is not None}}, lines)
     return 0
 
 

@@ -1,8 +1,9 @@
 """bench/walkround_losses.py: the walk-round trials a policy lost, sorted by what the box did,
 on hand-made trials (each category, the angle cut, NaN and inf distances) and on a saved
-evaluation of the shipped policy; how the robot moved, on hand-made paths; bad input is refused
-by name."""
+evaluation of the shipped policy; how the robot moved, on hand-made paths; the path room round
+the box, on hand-made corridors and the saved evaluation; bad input is refused by name."""
 
+import json
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -105,3 +106,49 @@ def test_command_line_refusals(capsys):
     assert "--checkpoint x=/nonexistent.pt: no such file" in capsys.readouterr().err
     assert wl.main(["--checkpoint", "x=/nonexistent.pt", "--trials", "0"]) == 2
     assert "--trials = 0 is outside the allowed range [1, 1000]" in capsys.readouterr().err
+
+
+def test_path_room_on_hand_made_corridors():
+    """A box of half size 0.15 m at the origin, its stance at (-0.3, 0) on the far side from a
+    robot at (1, 0); the base keeps 0.3 m from the box's centre, so it passes at y = +-0.3. In
+    a corridor from y = -0.5 to 0.45 the best way round is below, 0.2 m from the edge (above:
+    0.15); in one from -0.25 to 0.25 there is no way round; with the stance beside the robot the
+    room is the depth along the straight line."""
+    wl = _bench()
+
+    def rect(y0, y1):
+        return np.array([[-2.0, y0], [2.0, y0], [2.0, y1], [-2.0, y1]])      # CCW
+
+    start, box, stance = np.array([1.0, 0.0]), np.zeros(2), np.array([-0.3, 0.0])
+    room = wl.path_room(start, box, 0.15, stance, rect(-0.5, 0.45))
+    assert abs(room - 0.2) < 0.03
+    assert wl.path_room(start, box, 0.15, stance, rect(-0.25, 0.25)) == -np.inf
+    assert abs(wl.path_room(start, box, 0.15, np.array([1.5, 0.1]), rect(-0.5, 0.45)) - 0.35) \
+        < 0.03
+    with pytest.raises(ValueError, match=r"res = 0.0 is outside the allowed range"):
+        wl.path_room(start, box, 0.15, stance, rect(-0.5, 0.45), res=0.0)
+
+
+def test_path_rooms_of_the_shipped_policy(tmp_path):
+    """The saved evaluation's 267 walk rounds, each in one bin; the unmoved and arrived counts
+    add up to walkround_losses'; the table is in walkround.md and the rooms in walkround.json."""
+    wl = _bench()
+    model = wl.load_results(SHIPPED)["full"]
+    out = wl.path_rooms(model)
+    counts = wl.walkround_losses(model)
+    assert sum(out["trials"]) == len(out["rooms"]) == 267
+    assert sum(out["never_moved"]) == counts["never_moved"] == 13
+    assert sum(out["arrived"]) == counts["arrived"] == 244
+    assert all(a + b <= n for a, b, n in zip(out["never_moved"], out["arrived"], out["trials"]))
+    assert np.all(out["rooms"][np.isfinite(out["rooms"])] < 2.0)
+    no_sizes = SimpleNamespace(trials=model.trials, outcomes=model.outcomes,
+                               trajectories=SimpleNamespace(box_size0=None))
+    assert wl.path_rooms(no_sizes) is None
+    assert wl.main([f"s={SHIPPED}:full", "--out", str(tmp_path)]) == 0
+    md = (tmp_path / "walkround.md").read_text()
+    assert "| model | < 0.05 | 0.05-0.1 | 0.1-0.2 | 0.2-0.3 | >= 0.3 |" in md
+    row = "| s | " + " | ".join(f"{a} / {b} / {n}" for a, b, n in
+                                zip(out["never_moved"], out["arrived"], out["trials"])) + " |"
+    assert row in md
+    assert len(json.loads((tmp_path / "walkround.json").read_text())["path_rooms"]["s"]
+               ["rooms"]) == 267
