@@ -31,7 +31,7 @@ path length, and the share of steps with its corridor cost on:
 Where a results file holds the corridors and box sizes, the bench also sorts the walk-round
 trials by their **path room** (``path_room``): the most depth inside C0 that the robot's base
 can keep on its way from the spawn round the box to the pushing stance (the bottleneck of the
-best path on a grid, the box's centre kept at the stance's distance). Below
+best path on a grid, the box taken as a disc of the stance's radius about its centre). Below
 ``cost.corridor_buffer`` (0.05 m in the shipped config) every walk round to the stance puts the
 base inside the buffer, where the corridor cost is on; each row gives, per bin of
 ``PATH_BINS``, the trials lost with the box unmoved and the trials in the bin.
@@ -52,8 +52,8 @@ from corridorpush.evaluation.report import (STANCE_OFFSET, goal_angles, load_res
 
 CATEGORIES = ("never_moved", "pushed_farther", "closer_short")
 PATH_BINS = (-np.inf, 0.05, 0.1, 0.2, 0.3, np.inf)
-"""Edges [m] of the path-room breakdown: into the buffer (below 0.05 m), 0.05 m-wide to 0.1 m,
-tight, and roomy."""
+"""Edges [m] of the path-room breakdown: below 0.05 m every way round enters the shipped
+config's buffer; 0.05-0.1 m passes just outside it; 0.1-0.3 m is tight; 0.3 m and more roomy."""
 
 
 def path_room(start, box, half: float, stance, corridor, res: float = 0.025) -> float:
