@@ -106,7 +106,7 @@ def path_rooms(model, min_angle: float = 135.0, moved: float = 0.1, bins=PATH_BI
     edges = np.asarray(bins, float)
     if edges.ndim != 1 or len(edges) < 2 or np.any(np.diff(edges) <= 0):
         raise ValueError(f"path_rooms: bins = {list(bins)} must rise")
-    behind, change = _change(tr, model.outcomes, min_angle)
+    behind, arrived, _, still = _walkrounds(tr, model.outcomes, min_angle, moved)
     i = np.flatnonzero(behind)
     corridors, goals = np.asarray(tr.corridors, float), np.asarray(tr.local_goals, float)
     sizes = np.asarray(sizes, float)
@@ -116,8 +116,7 @@ def path_rooms(model, min_angle: float = 135.0, moved: float = 0.1, bins=PATH_BI
     rooms = np.array([path_room(start[k], box[k], half[k], stance[k], corridors[k, 0])
                       for k in i])
     b = np.digitize(rooms, edges[1:-1])                # bin k: edges[k] <= room < edges[k + 1]
-    arrived = np.asarray(model.outcomes.arrived, bool)[i]
-    still = ~arrived & (np.abs(change[i]) <= moved)
+    arrived, still = arrived[i], still[i]
     n = len(edges) - 1
     return {"bins": [float(e) for e in edges], "rooms": rooms,
             "trials": [int((b == k).sum()) for k in range(n)],
@@ -125,14 +124,18 @@ def path_rooms(model, min_angle: float = 135.0, moved: float = 0.1, bins=PATH_BI
             "arrived": [int((arrived & (b == k)).sum()) for k in range(n)]}
 
 
-def _change(trials, outcomes, min_angle: float):
-    """(behind (N,) bool, change (N,) [m]): the walk-round trials, and the box's change of
-    distance to the goal from start to end (> 0: farther; 0 where there is no final distance,
-    NaN in a saved file or inf in a fresh evaluation)."""
+def _walkrounds(trials, outcomes, min_angle: float, moved: float):
+    """(behind, arrived, change, still), each (N,): the walk-round trials (bool), the arrived
+    ones (bool), the box's change of distance to the goal from start to end [m] (> 0: farther;
+    0 where there is no final distance, NaN in a saved file or inf in a fresh evaluation), and
+    the walk rounds lost with the box within ``moved`` [m] of its start distance (bool)."""
     start = np.linalg.norm(np.asarray(trials.goal, float) - np.asarray(trials.box_pos, float),
                            axis=1)
     final = np.asarray(outcomes.final_dist, float)
-    return goal_angles(trials) >= min_angle, np.where(np.isfinite(final), final - start, 0.0)
+    behind = goal_angles(trials) >= min_angle
+    arrived = np.asarray(outcomes.arrived, bool)
+    change = np.where(np.isfinite(final), final - start, 0.0)
+    return behind, arrived, change, behind & ~arrived & (np.abs(change) <= moved)
 
 
 def walkround_losses(model, min_angle: float = 135.0, moved: float = 0.1) -> dict:
@@ -147,11 +150,10 @@ def walkround_losses(model, min_angle: float = 135.0, moved: float = 0.1) -> dic
     if getattr(model.outcomes, "final_dist", None) is None:
         raise ValueError("the results file has no final_dist per trial (written before it was "
                          "saved): evaluate the policy again")
-    behind, change = _change(model.trials, model.outcomes, min_angle)
-    arrived = np.asarray(model.outcomes.arrived, bool)
+    behind, arrived, change, still = _walkrounds(model.trials, model.outcomes, min_angle, moved)
     lost = behind & ~arrived
     return {"trials": int(behind.sum()), "arrived": int((behind & arrived).sum()),
-            "never_moved": int((lost & (np.abs(change) <= moved)).sum()),
+            "never_moved": int(still.sum()),
             "pushed_farther": int((lost & (change > moved)).sum()),
             "closer_short": int((lost & (change < -moved)).sum())}
 
@@ -166,9 +168,7 @@ def approach(trials, outcomes, traj, min_angle: float = 135.0, moved: float = 0.
     ``trials``: protocol.TrialSet (box_pos, goal, robot_pose, local_goals); ``outcomes``:
     metrics.Outcomes; ``traj``: metrics.Trajectories (base_xy, box_xy (T, N, 2), box_xy0,
     box_size0, robot_cost_out)."""
-    behind, change = _change(trials, outcomes, min_angle)
-    arrived = np.asarray(outcomes.arrived, bool)
-    still = behind & ~arrived & (np.abs(change) <= moved)
+    behind, arrived, _, still = _walkrounds(trials, outcomes, min_angle, moved)
     stance = stance_point(traj.box_xy0, np.asarray(trials.local_goals, float)[:, 0],
                           traj.box_size0)
     base, boxes = np.asarray(traj.base_xy, float), np.asarray(traj.box_xy, float)

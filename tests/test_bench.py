@@ -12,8 +12,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _bench():
-    mod = load_bench("env_steps")
-    return mod
+    return load_bench("env_steps")
 
 
 def test_env_steps_cpu(tmp_path):
