@@ -438,6 +438,15 @@ def test_report_command_tabulates_a_saved_evaluation_again(tmp_path):
         assert len(counts) == bins and sum(counts) == 1296
     with pytest.raises(ValueError, match="results = .*no such file"):
         run(["report", str(tmp_path / "missing.json")])
+    folder = tmp_path / "evaluated"          # what `evaluate --out evaluated` leaves
+    folder.mkdir()
+    with pytest.raises(ValueError, match="evaluated/results.json': no such file"):
+        run(["report", str(folder)])
+    import gzip
+    (folder / "results.json").write_bytes(gzip.decompress((sample / "results_s29.json.gz")
+                                                          .read_bytes()))
+    assert run(["report", str(folder), "--compare-paper", "--out", str(out)]) == 0
+    assert out.read_text() == text
     bad = tmp_path / "bad.json"
     bad.write_text('{"cells": []}')
     with pytest.raises(ValueError, match="not a results file"):

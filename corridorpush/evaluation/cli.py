@@ -224,9 +224,9 @@ def add_report_parser(sub) -> argparse.ArgumentParser:
     p = sub.add_parser("report", help="Table XI and its breakdowns again from a saved "
                                       "results.json(.gz), without re-running", allow_abbrev=False)
     p.add_argument("results", nargs="+",
-                   help="results.json or results.json.gz of `corridorpush evaluate`; several: "
-                        "their models side by side (names must differ), paired against the "
-                        "first where the trials are the same")
+                   help="results.json(.gz) of `corridorpush evaluate` or its --out folder; "
+                        "several: their models side by side (names must differ), paired "
+                        "against the first where the trials are the same")
     p.add_argument("--models", nargs="+", default=None, metavar="NAME",
                    help="only these models, in this order (the first is the paired reference)")
     p.add_argument("--out", default=None,

@@ -379,19 +379,19 @@ def results_json(models: dict, extra_meta: dict | None = None) -> dict:
 
 
 def load_results(path: str | Path) -> dict:
-    """The models of a ``results.json`` (or ``.json.gz``) that ``write_reports`` wrote, as
-    {name: namespace} with ``cells``, ``meta``, ``trials`` (robot_pose (N, 3), box_pos and goal
-    (N, 2) [m]), ``outcomes`` (arrived, success, first_arrival_time [s], NaN where not arrived;
-    final_dist [m], box to goal at the end, or None in files without it)
-    and ``trajectories.box_size0`` ((N, 3) [m] or None): what ``markdown_table`` and
-    ``breakdowns`` read, so that a saved evaluation is tabulated again without re-running it."""
+    """The models of a ``results.json`` (``.json.gz``, or the ``evaluate --out`` folder holding
+    it) as {name: namespace} with ``cells``, ``meta``, ``trials`` (robot_pose (N, 3), box_pos and
+    goal (N, 2) [m]), ``outcomes`` (arrived, success, first_arrival_time [s], NaN where not
+    arrived; final_dist [m], box to goal at the end, or None in files without it) and
+    ``trajectories.box_size0`` ((N, 3) [m] or None): a saved evaluation, tabulated again."""
     import gzip
     from types import SimpleNamespace
 
     path = Path(path)
+    path = path / "results.json" if path.is_dir() else path     # the folder evaluate wrote
     if not path.is_file():
         raise ValueError(f"results = {str(path)!r}: no such file (a results.json or .json.gz "
-                         "that `corridorpush evaluate` wrote)")
+                         "that `corridorpush evaluate` wrote, or the folder holding it)")
     opener = gzip.open if path.suffix == ".gz" else open
     try:
         with opener(path, "rt") as f:
