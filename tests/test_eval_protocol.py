@@ -421,7 +421,8 @@ def test_protocol_knobs_change_one_thing_at_a_time():
 def test_report_command_tabulates_a_saved_evaluation_again(tmp_path):
     """`corridorpush report` on session 29's saved evaluation (1 296 trials) writes the table that
     `evaluate` wrote then, word for word, followed by the distance and box-size breakdowns, whose
-    bins hold every trial once."""
+    bins hold every trial once; the folder `evaluate --out` wrote reads as its results.json."""
+    import gzip
     import re
 
     from corridorpush.cli import run
@@ -442,7 +443,6 @@ def test_report_command_tabulates_a_saved_evaluation_again(tmp_path):
     folder.mkdir()
     with pytest.raises(ValueError, match="evaluated/results.json': no such file"):
         run(["report", str(folder)])
-    import gzip
     (folder / "results.json").write_bytes(gzip.decompress((sample / "results_s29.json.gz")
                                                           .read_bytes()))
     assert run(["report", str(folder), "--compare-paper", "--out", str(out)]) == 0
