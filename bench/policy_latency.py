@@ -1,7 +1,7 @@
 """Per-step CPU latency of the exported policy: one observation (1, 690) -> (1, 12) actions.
 
-Backends: ONNX Runtime (if installed) and TorchScript, both single-threaded by default (what a
-50 Hz loop on the robot's CPU runs), plus the NumPy observation builder (raw measurement -> 690
+Backends: ONNX Runtime (if installed), torch.export (if exported) and TorchScript, all
+single-threaded by default (what a 50 Hz loop on the robot's CPU runs), plus the NumPy observation builder (raw measurement -> 690
 values). Before timing, the backends must agree with each other on random inputs (a wrong export
 fails the benchmark instead of reporting a speed).
 
@@ -83,6 +83,10 @@ def main(argv=None) -> int:
         pols["onnx"] = load_exported(path, "onnx", args.threads)
     except (ImportError, ValueError) as e:
         print(f"onnx: skipped ({e})")
+    try:
+        pols["pt2"] = load_exported(path, "pt2", args.threads)
+    except ValueError as e:
+        print(f"pt2: skipped ({e})")
     contract = pols["torchscript"].contract
     rng = np.random.default_rng(0)
     xs = rng.normal(size=(64, contract.obs_dim)).astype(np.float32)

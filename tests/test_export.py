@@ -35,24 +35,57 @@ def exported(tmp_path_factory):
     return ac, norm, out, paths
 
 
-def test_round_trip_both_backends(exported):
+def test_round_trip_every_backend(exported):
     ac, norm, out, paths = exported
-    assert {p.name for p in paths.values()} == {"policy.pt", "policy.onnx", "policy.json"}
+    assert {p.name for p in paths.values()} == {"policy.pt2", "policy.pt", "policy.onnx",
+                                                 "policy.json"}
     x = (4.0 * torch.randn(16, 690) + 0.5)
     with torch.no_grad():
         ref = ac.act_inference(norm(x)).numpy()
         raw_actor = ac.actor(x).numpy()
     # the normaliser is really inside the exported graph: without it the actions differ
     assert np.abs(raw_actor - ref).max() > 1e-2
-    for backend in ("onnx", "torchscript"):
+    for backend in ("onnx", "pt2", "torchscript"):
         pol = export.load_exported(out, backend=backend)
         assert pol.backend == backend
         assert np.allclose(pol(x.numpy()), ref, atol=TOL)
+        assert pol(np.zeros((1, 690), np.float32)).shape == (1, 12)    # batch 1 (traced at 2)
         assert np.allclose(pol(x[3].numpy()), ref[3], atol=TOL)     # single observation
         assert pol(x[3].numpy()).shape == (12,)
     # loading by file name picks that file's backend
     assert export.load_exported(paths["torchscript"]).backend == "torchscript"
+    assert export.load_exported(paths["pt2"]).backend == "pt2"
     assert export.load_exported(paths["onnx"]).backend == "onnx"
+
+
+def test_pt2_is_a_plain_torch_export_program(exported):
+    """What a user without corridorpush runs: torch.export.load(...).module() and the contract
+    from the file's extra files, at any batch size up to MAX_BATCH."""
+    ac, norm, out, paths = exported
+    extra = {f"{export.CONTRACT_KEY}.json": ""}
+    program = torch.export.load(str(paths["pt2"]), extra_files=extra)
+    assert json.loads(extra[f"{export.CONTRACT_KEY}.json"])["obs_dim"] == 690
+    x = torch.randn(37, 690)
+    with torch.no_grad():
+        assert torch.allclose(program.module()(x), ac.act_inference(norm(x)), atol=TOL)
+
+
+def test_auto_backend_without_onnxruntime(exported, monkeypatch):
+    """Without ONNX Runtime the folder loads through torch.export; an export written before
+    torch.export (no policy.pt2 in its contract) still loads through TorchScript."""
+    import builtins
+    real_import = builtins.__import__
+
+    def no_ort(name, *a, **k):
+        if name == "onnxruntime":
+            raise ImportError("no onnxruntime here")
+        return real_import(name, *a, **k)
+    monkeypatch.setattr(builtins, "__import__", no_ort)
+    out = exported[2]
+    assert export.load_exported(out).backend == "pt2"
+    contract = json.loads((out / "policy.json").read_text())
+    assert contract["files"] == {"pt2": "policy.pt2", "torchscript": "policy.pt",
+                                 "onnx": "policy.onnx"}
 
 
 def test_contract_contents(exported):
@@ -120,7 +153,7 @@ def _edit_json(folder, **changes):
 
 def _copy_export(src, dst):
     dst.mkdir()
-    for name in ("policy.pt", "policy.onnx", "policy.json"):
+    for name in ("policy.pt2", "policy.pt", "policy.onnx", "policy.json"):
         (dst / name).write_bytes((src / name).read_bytes())
     return dst
 
@@ -141,7 +174,7 @@ def test_mismatched_contract_fails_at_load(exported, tmp_path):
     # a consistent JSON for another layout (history 5) beside a policy exported for history 10
     f = _copy_export(out, tmp_path / "c")
     _edit_json(f, history_length=5, obs_dim=345)
-    for backend in ("onnx", "torchscript"):
+    for backend in ("onnx", "pt2", "torchscript"):
         with pytest.raises(ValueError, match="exported with"):
             export.load_exported(f, backend=backend)
     # terms reordered
@@ -162,6 +195,12 @@ def test_graph_dims_checked_against_contract(exported, tmp_path):
     torch.jit.save(small, str(f / "policy.pt"), _extra_files={"corridorpush_contract.json": text})
     with pytest.raises(ValueError, match="maps 345 inputs"):
         export.load_exported(f, backend="torchscript")
+    program = torch.export.export(MLP(345, (32,), 12).eval(), (torch.zeros(2, 345),),
+                                  dynamic_shapes=({0: torch.export.Dim("batch")},))
+    torch.export.save(program, str(f / "policy.pt2"),
+                      extra_files={"corridorpush_contract.json": text})
+    with pytest.raises(ValueError, match="maps 345 inputs"):
+        export.load_exported(f, backend="pt2")
     import onnx
     torch.onnx.export(MLP(345, (32,), 12).eval(), (torch.zeros(1, 345),), str(f / "policy.onnx"),
                       input_names=["obs"], output_names=["actions"], dynamo=False)

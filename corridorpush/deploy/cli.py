@@ -18,10 +18,11 @@ import numpy as np
 
 def add_export_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
-        "export", help="export a trained actor (normaliser folded in) as TorchScript + ONNX + "
-                       "a JSON contract",
-        description="Write policy.pt, policy.onnx and policy.json (the deployment contract) for a "
-                    "checkpoint, or for a random-weight actor with --random (smoke tests).",
+        "export", help="export a trained actor (normaliser folded in) as torch.export, TorchScript "
+                       "and ONNX programs + a JSON contract",
+        description="Write policy.pt2, policy.pt, policy.onnx and policy.json (the deployment "
+                    "contract) for a checkpoint, or for a random-weight actor with --random "
+                    "(smoke tests).",
         allow_abbrev=False)
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--checkpoint", type=Path,
@@ -34,8 +35,10 @@ def add_export_parser(subparsers) -> argparse.ArgumentParser:
                    help="config.json with the SimConfig to describe (default: the checkpoint's)")
     p.add_argument("--preset", default="full", choices=("full", "noc", "noa"),
                    help="with --random and no --config: the preset whose contract to write")
-    p.add_argument("--formats", nargs="+", default=["torchscript", "onnx"],
-                   choices=("torchscript", "onnx"), help="files to write (default both)")
+    p.add_argument("--formats", nargs="+", default=["pt2", "torchscript", "onnx"],
+                   choices=("pt2", "torchscript", "onnx"),
+                   help="files to write: policy.pt2 (torch.export), policy.pt (TorchScript), "
+                        "policy.onnx (default all three)")
     p.add_argument("--seed", type=int, default=0, help="with --random: torch seed of the weights")
     p.set_defaults(func=run_export)
     return p
@@ -85,10 +88,11 @@ def add_sim2sim_parser(subparsers) -> argparse.ArgumentParser:
                     "reports success, first arrival time and corridor violations.",
         allow_abbrev=False)
     p.add_argument("--policy", type=Path, required=True,
-                   help="export folder, policy.json, policy.onnx or policy.pt")
+                   help="export folder, policy.json, policy.onnx, policy.pt2 or policy.pt")
     p.add_argument("--mission", required=True, nargs="+",
                    help="mission JSON file(s) or packaged mission name(s)")
-    p.add_argument("--backend", default="auto", choices=("auto", "onnx", "torchscript"))
+    p.add_argument("--backend", default="auto", choices=("auto", "onnx", "pt2", "torchscript"),
+                   help="auto: ONNX Runtime if installed, else torch.export, else TorchScript")
     p.add_argument("--episode-s", type=float, default=None,
                    help="horizon [s] (default: each mission's episode_s)")
     p.add_argument("--tolerance", type=float, default=0.25,

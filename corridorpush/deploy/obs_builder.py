@@ -163,7 +163,7 @@ class ObservationBuilder:
 
     def __init__(self, contract, imu_yaw_offset: float = 0.0,
                  noise_rng: np.random.Generator | None = None, noise_level: float = 1.0):
-        from .export import PolicyContract, contract_from_config
+        from .contract import PolicyContract, contract_from_config
         from ..config import SimConfig
         if isinstance(contract, SimConfig):
             contract = contract_from_config(contract)

@@ -41,7 +41,8 @@ import numpy as np
 from ..evaluation import metrics
 from ..evaluation.missions import Mission, MissionResult
 from ..robots import GO2_XML, JOINT_NAMES
-from .export import ExportedPolicy, PolicyContract
+from .contract import PolicyContract
+from .loader import ExportedPolicy
 from .obs_builder import ObservationBuilder, RawMeasurement
 
 BASE_CONTACT_FORCE = 1.0

@@ -22,7 +22,8 @@ def _policy_args(p: argparse.ArgumentParser) -> None:
     src = p.add_mutually_exclusive_group(required=False)
     src.add_argument("--checkpoint", nargs="+", metavar="[NAME=]PATH",
                      help="training checkpoint(s): model_*.pt or a run folder (its "
-                          "model_latest.pt), or an export (its folder, policy.pt or policy.onnx: "
+                          "model_latest.pt), or an export (its folder, policy.pt2, policy.pt or "
+                          "policy.onnx: "
                           "run as deployed); "
                           "NAME labels the table column (default: the pretrained policy shipped "
                           "in the package, corridorpush/policies/full.pt)")

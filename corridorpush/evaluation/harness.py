@@ -96,7 +96,7 @@ def _resolve(path: str | Path) -> Path:
 def checkpoint_policy(path: str | Path, device="cpu") -> Policy:
     """The deterministic actor (normaliser + mean action) of a training checkpoint file or run
     folder, as rebuilt by the learner's ``load_policy``; or an export (``corridorpush export``'s
-    folder, policy.json, policy.pt or policy.onnx), run as deployed (:func:`exported_policy`)."""
+    folder, policy.json, policy.pt2, policy.pt or policy.onnx), run as deployed (:func:`exported_policy`)."""
     from ..deploy.export import is_export
 
     if is_export(path):
@@ -113,7 +113,8 @@ def checkpoint_policy(path: str | Path, device="cpu") -> Policy:
 
 def exported_policy(path: str | Path) -> Policy:
     """An exported policy file run through its own runtime (``deploy.load_exported``: ONNX
-    Runtime for a .onnx path or a folder when onnxruntime is installed, else TorchScript), on
+    Runtime for a .onnx path or a folder when onnxruntime is installed, else torch.export, else
+    TorchScript; the .pt2 or .pt named), on
     the CPU whatever the Sim's device: each step copies the observations to the host and the
     actions back to the observations' device, one host sync a step. Evaluating the export
     beside its checkpoint shows that what ships acts like what trained."""
