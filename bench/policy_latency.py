@@ -1,9 +1,9 @@
 """Per-step CPU latency of the exported policy: one observation (1, 690) -> (1, 12) actions.
 
 Backends: ONNX Runtime (if installed), torch.export (if exported) and TorchScript, all
-single-threaded by default (what a 50 Hz loop on the robot's CPU runs), plus the NumPy observation builder (raw measurement -> 690
-values). Before timing, the backends must agree with each other on random inputs (a wrong export
-fails the benchmark instead of reporting a speed).
+single-threaded by default (what a 50 Hz loop on the robot's CPU runs), plus the NumPy
+observation builder (raw measurement -> 690 values). Before timing, the backends must agree with
+each other on random inputs (a wrong export fails the benchmark instead of reporting a speed).
 
     python bench/policy_latency.py                      # random-weight actor, exported to a temp dir
     python bench/policy_latency.py --policy runs/x/export --iters 5000 --json latency.json

@@ -70,6 +70,19 @@ def test_pt2_is_a_plain_torch_export_program(exported):
         assert torch.allclose(program.module()(x), ac.act_inference(norm(x)), atol=TOL)
 
 
+def test_pt2_batch_bound_is_a_clear_error(tmp_path, monkeypatch):
+    """A batch above the program's dynamic bound (MAX_BATCH at export) is refused by name."""
+    import corridorpush.deploy.export as export_module
+    monkeypatch.setattr(export_module, "MAX_BATCH", 4)
+    ac, norm = _modules(seed=1)
+    export.export_policy(export.inference_module(ac.actor, norm), SimConfig(), tmp_path,
+                         formats=("pt2",))
+    pol = export.load_exported(tmp_path)
+    assert pol.backend == "pt2" and pol(np.zeros((4, 690), np.float32)).shape == (4, 12)
+    with pytest.raises(ValueError, match="batches of 1 to 4"):
+        pol(np.zeros((5, 690), np.float32))
+
+
 def test_auto_backend_without_onnxruntime(exported, monkeypatch):
     """Without ONNX Runtime the folder loads through torch.export; an export written before
     torch.export (no policy.pt2 in its contract) still loads through TorchScript."""

@@ -230,8 +230,9 @@ def _contract_path(path: Path) -> Path:
 
 def is_export(path: str | Path) -> bool:
     """True if ``path`` names an export (its folder, ``policy.json``, ``policy.pt2``,
-    ``policy.pt`` or ``policy.onnx``): the contract it points to exists and carries the contract's format tag. A
-    learner checkpoint, or a shipped ``full.pt`` beside its ``full.json`` notes, is not one."""
+    ``policy.pt`` or ``policy.onnx``): the contract it points to exists and carries the
+    contract's format tag. A learner checkpoint, or a shipped ``full.pt`` beside its
+    ``full.json`` notes, is not one."""
     cpath = _contract_path(Path(path))
     if not cpath.is_file() or cpath.suffix != ".json":
         return False

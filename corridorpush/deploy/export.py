@@ -28,9 +28,10 @@ from pathlib import Path
 from typing import Any
 
 from ..config import SimConfig
-from .contract import (BACKENDS, CONTRACT_FORMAT, CONTRACT_KEY, CONTRACT_VERSION, FILES,  # noqa: F401
-                       FORMATS, FRAMES, MAX_BATCH, ONNX_INPUT, ONNX_OPSET, ONNX_OUTPUT,
-                       PolicyContract, contract_from_config, export_config, is_export)
+from .contract import (BACKENDS, CONTRACT_FORMAT, CONTRACT_KEY,  # noqa: F401 (re-exported)
+                       CONTRACT_VERSION, FILES, FORMATS, FRAMES, MAX_BATCH, ONNX_INPUT,
+                       ONNX_OPSET, ONNX_OUTPUT, PolicyContract, contract_from_config,
+                       export_config, is_export)
 from .loader import ExportedPolicy, load_exported  # noqa: F401
 
 

@@ -108,6 +108,7 @@ def _open_pt2(fpath: Path, obs_dim: int):
     shapes = [n.meta["val"].shape for n in program.graph.nodes
               if n.op == "placeholder" and n.name in names and "val" in n.meta]
     in_dim = int(shapes[0][-1]) if len(shapes) == 1 and len(shapes[0]) == 2 else -1
+    max_batch = _batch_bound(program, shapes[0][0]) if in_dim > 0 else None
     module = program.module()
     with torch.no_grad():
         try:
@@ -116,9 +117,23 @@ def _open_pt2(fpath: Path, obs_dim: int):
             out_dim = -1
 
     def run(x: np.ndarray) -> np.ndarray:
+        if max_batch is not None and x.shape[0] > max_batch:
+            raise ValueError(f"batch of {x.shape[0]} observations; {fpath.name} was exported for "
+                             f"batches of 1 to {max_batch}: split the batch")
         with torch.no_grad():
             return module(torch.from_numpy(x)).numpy()
     return embedded, run, in_dim, out_dim
+
+
+def _batch_bound(program, batch) -> int | None:
+    """The largest batch an ExportedProgram accepts: the upper bound of its input's symbolic first
+    dimension (None where the dimension is static or unbounded)."""
+    import math
+    node = getattr(batch, "node", None)
+    bound = program.range_constraints.get(node.expr) if node is not None else None
+    if bound is None or not math.isfinite(float(bound.upper)):
+        return None
+    return int(bound.upper)
 
 
 def _open_onnx(fpath: Path, num_threads: int):

@@ -96,7 +96,8 @@ def _resolve(path: str | Path) -> Path:
 def checkpoint_policy(path: str | Path, device="cpu") -> Policy:
     """The deterministic actor (normaliser + mean action) of a training checkpoint file or run
     folder, as rebuilt by the learner's ``load_policy``; or an export (``corridorpush export``'s
-    folder, policy.json, policy.pt2, policy.pt or policy.onnx), run as deployed (:func:`exported_policy`)."""
+    folder, policy.json, policy.pt2, policy.pt or policy.onnx), run as deployed
+    (:func:`exported_policy`)."""
     from ..deploy.export import is_export
 
     if is_export(path):
