@@ -82,13 +82,13 @@ def export_policy(policy, cfg: SimConfig | PolicyContract, out_dir: str | Path,
     if "pt2" in formats:
         paths["pt2"] = out / FILES["pt2"]
         batch = torch.export.Dim("batch", min=1, max=MAX_BATCH)
-        with torch.no_grad():
+        with torch.no_grad():     # traced at batch 2: an example of 1 would fix the batch at 1
             program = torch.export.export(policy, (torch.zeros(2, contract.obs_dim),),
                                           dynamic_shapes=({0: batch},))
         torch.export.save(program, str(paths["pt2"]),
                           extra_files={f"{CONTRACT_KEY}.json": text})
     if "torchscript" in formats:
-        paths["torchscript"] = out / "policy.pt"
+        paths["torchscript"] = out / FILES["torchscript"]
         with torch.no_grad(), warnings.catch_warnings():
             warnings.simplefilter("ignore", DeprecationWarning)  # TorchScript: deprecated, works
             traced = torch.jit.trace(policy, example, check_trace=True)
@@ -96,7 +96,7 @@ def export_policy(policy, cfg: SimConfig | PolicyContract, out_dir: str | Path,
                            _extra_files={f"{CONTRACT_KEY}.json": text})
     if "onnx" in formats:
         import onnx
-        paths["onnx"] = out / "policy.onnx"
+        paths["onnx"] = out / FILES["onnx"]
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")   # the legacy (TorchScript-based) exporter warns
             torch.onnx.export(policy, (example,), str(paths["onnx"]), input_names=[ONNX_INPUT],

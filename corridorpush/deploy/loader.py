@@ -83,16 +83,15 @@ def load_exported(path: str | Path, backend: str = "auto", num_threads: int = 1)
 
 def _auto_backend(path: Path, contract: PolicyContract) -> str:
     """The backend ``load_exported(backend="auto")`` reads ``path`` with."""
-    try:
-        import onnxruntime  # noqa: F401
-        have_ort = True
-    except ImportError:
-        have_ort = False
     by_suffix = {".pt2": "pt2", ".pt": "torchscript"}
     if path.suffix in by_suffix:
         return by_suffix[path.suffix]
-    if have_ort and (path.suffix == ".onnx" or "onnx" in contract.files):
-        return "onnx"
+    if path.suffix == ".onnx" or "onnx" in contract.files:
+        try:
+            import onnxruntime  # noqa: F401
+            return "onnx"
+        except ImportError:
+            pass
     return "pt2" if "pt2" in contract.files else "torchscript"
 
 
@@ -100,29 +99,14 @@ def _open_pt2(fpath: Path, obs_dim: int):
     import torch
     extra = {f"{CONTRACT_KEY}.json": ""}
     program = torch.export.load(str(fpath), extra_files=extra)
-    embedded = extra[f"{CONTRACT_KEY}.json"] or None
-    if isinstance(embedded, bytes):
-        embedded = embedded.decode()
     # the program's one user input carries its traced shape (batch symbolic, features fixed)
     names = set(program.graph_signature.user_inputs)
     shapes = [n.meta["val"].shape for n in program.graph.nodes
               if n.op == "placeholder" and n.name in names and "val" in n.meta]
     in_dim = int(shapes[0][-1]) if len(shapes) == 1 and len(shapes[0]) == 2 else -1
     max_batch = _batch_bound(program, shapes[0][0]) if in_dim > 0 else None
-    module = program.module()
-    with torch.no_grad():
-        try:
-            out_dim = int(module(torch.zeros(1, obs_dim)).shape[-1]) if in_dim == obs_dim else -1
-        except (RuntimeError, AssertionError):
-            out_dim = -1
-
-    def run(x: np.ndarray) -> np.ndarray:
-        if max_batch is not None and x.shape[0] > max_batch:
-            raise ValueError(f"batch of {x.shape[0]} observations; {fpath.name} was exported for "
-                             f"batches of 1 to {max_batch}: split the batch")
-        with torch.no_grad():
-            return module(torch.from_numpy(x)).numpy()
-    return embedded, run, in_dim, out_dim
+    return (_embedded(extra),) + _torch_runner(program.module(), fpath, in_dim, obs_dim,
+                                               max_batch)
 
 
 def _batch_bound(program, batch) -> int | None:
@@ -160,20 +144,34 @@ def _open_torchscript(fpath: Path, obs_dim: int, num_threads: int):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)
         module = torch.jit.load(str(fpath), map_location="cpu", _extra_files=extra).eval()
-    embedded = extra[f"{CONTRACT_KEY}.json"] or None
-    if isinstance(embedded, bytes):
-        embedded = embedded.decode()
     # the input size of the first Linear weight (out, in); a traced MLP has no other record
     weights = [p for n, p in module.named_parameters() if n.endswith("weight") and p.ndim == 2]
     in_dim = int(weights[0].shape[1]) if weights else -1
+    del num_threads  # torch's thread count is process-wide; set it with torch.set_num_threads
+    return (_embedded(extra),) + _torch_runner(module, fpath, in_dim, obs_dim)
+
+
+def _embedded(extra: dict) -> str | None:
+    """The contract text a torch file carried in its extra files (None where it carried none)."""
+    text = extra[f"{CONTRACT_KEY}.json"] or None
+    return text.decode() if isinstance(text, bytes) else text
+
+
+def _torch_runner(module, fpath: Path, in_dim: int, obs_dim: int, max_batch: int | None = None):
+    """(run, in_dim, out_dim) of a loaded torch module: its output size from one forward pass of
+    zeros (-1 where the input size is not the contract's or the pass fails), and ``run`` mapping
+    (B, obs_dim) float32 to actions, refusing a batch above ``max_batch`` by name."""
+    import torch
     with torch.no_grad():
         try:
             out_dim = int(module(torch.zeros(1, obs_dim)).shape[-1]) if in_dim == obs_dim else -1
-        except RuntimeError:
+        except (RuntimeError, AssertionError):
             out_dim = -1
 
     def run(x: np.ndarray) -> np.ndarray:
+        if max_batch is not None and x.shape[0] > max_batch:
+            raise ValueError(f"batch of {x.shape[0]} observations; {fpath.name} was exported for "
+                             f"batches of 1 to {max_batch}: split the batch")
         with torch.no_grad():
             return module(torch.from_numpy(x)).numpy()
-    del num_threads  # torch's thread count is process-wide; set it with torch.set_num_threads
-    return embedded, run, in_dim, out_dim
+    return run, in_dim, out_dim

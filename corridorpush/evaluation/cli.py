@@ -23,10 +23,9 @@ def _policy_args(p: argparse.ArgumentParser) -> None:
     src.add_argument("--checkpoint", nargs="+", metavar="[NAME=]PATH",
                      help="training checkpoint(s): model_*.pt or a run folder (its "
                           "model_latest.pt), or an export (its folder, policy.pt2, policy.pt or "
-                          "policy.onnx: "
-                          "run as deployed); "
-                          "NAME labels the table column (default: the pretrained policy shipped "
-                          "in the package, corridorpush/policies/full.pt)")
+                          "policy.onnx: run as deployed); NAME labels the table column (default: "
+                          "the pretrained policy shipped in the package, "
+                          "corridorpush/policies/full.pt)")
     src.add_argument("--policy", choices=("zero", "random", "scripted"),
                      help="a built-in policy instead of a checkpoint")
     p.add_argument("--preset", nargs="+", default=["full"], choices=("full", "noc", "noa"),

@@ -113,12 +113,12 @@ def checkpoint_policy(path: str | Path, device="cpu") -> Policy:
 
 
 def exported_policy(path: str | Path) -> Policy:
-    """An exported policy file run through its own runtime (``deploy.load_exported``: ONNX
-    Runtime for a .onnx path or a folder when onnxruntime is installed, else torch.export, else
-    TorchScript; the .pt2 or .pt named), on
-    the CPU whatever the Sim's device: each step copies the observations to the host and the
-    actions back to the observations' device, one host sync a step. Evaluating the export
-    beside its checkpoint shows that what ships acts like what trained."""
+    """An exported policy file run through its own runtime (``deploy.load_exported``: the .pt2
+    or .pt named; ONNX Runtime for a .onnx path or a folder when onnxruntime is installed, else
+    torch.export, else TorchScript), on the CPU whatever the Sim's device: each step copies the
+    observations to the host and the actions back to the observations' device, one host sync a
+    step. Evaluating the export beside its checkpoint shows that what ships acts like what
+    trained."""
     from ..deploy.export import load_exported
 
     exp = load_exported(path)
