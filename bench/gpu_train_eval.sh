@@ -50,7 +50,8 @@
 #   COLLECT_GATE=1    new runs get train.graph_collect=true (the learner's side of each rollout
 #                     step as two CUDA graphs) where its CUDA test passes here and
 #                     bench/graph_train_check.py (toy task, torch only, about 1 minute) trains
-#                     alike with it and collects faster, else false (the default, eager)
+#                     alike with it and collects faster, else false (without the gate: the
+#                     default, on for CUDA since session 57)
 #   REPLAY_CHECK=1    bench/replay_check.py at $ENVS envs with the new runs' config (about a
 #                     minute): the graphed learner (update; update + collect) against eager ones
 #                     trained on a replay of its Sim's outputs, through a checkpoint and a new

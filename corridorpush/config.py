@@ -278,14 +278,17 @@ class TrainConfig:
     a warning); ``false``: the eager update. On a GPU the eager update is host-bound: 0.182 s
     against 0.055 s graphed at 4 096 envs on an NVIDIA H200, the same steps to the bit (session
     44, which trained Full with it from scratch: 0.277 s an iteration; docs/training.md)."""
-    graph_collect: bool = False
+    graph_collect: bool | None = None
     """Run the learner's side of each rollout step (sampling, critics, storage writes, CaT,
     statistics, normalisers) from static buffers as two captured CUDA graphs instead of some
     hundred kernel launches from Python (``corridorpush.learn.collect``); the env's step stays
-    its own (the Sim's is a Warp graph). On a CPU the same bodies run eagerly and agree with the
-    eager rollout to the bit; with several ranks it stays off, with a warning. Off by default
-    until it has run on a GPU: the eager rollout's learner part is about 44 ms a 24-step
-    rollout at 4 096 envs on an H200 (session 43), a sixth of a graphed-update iteration."""
+    its own (the Sim's is a Warp graph). ``None`` (default since session 57): on where it
+    captures, a CUDA device with one rank, else the eager rollout; ``true``: the static bodies
+    everywhere (on a CPU they run eagerly and agree with the eager rollout to the bit; with
+    several ranks it stays off, with a warning); ``false``: the eager rollout. Session 57 trained
+    Full with it from scratch on an NVIDIA H200 (3 986 iterations, replay-checked to the bit at
+    the start): 0.192 s of collection an iteration against 0.224 s for the eager rollout of
+    session 56's run (the same machine type, not side by side; docs/training.md)."""
 
     def validate(self) -> "TrainConfig":
         check_int("train.num_steps_per_env", self.num_steps_per_env, 1, 10000)
@@ -318,6 +321,9 @@ class TrainConfig:
         if self.graph_update is not None and not isinstance(self.graph_update, bool):
             raise ValueError(f"train.graph_update must be true, false or null (on where it "
                              f"captures), got {self.graph_update!r}")
+        if self.graph_collect is not None and not isinstance(self.graph_collect, bool):
+            raise ValueError(f"train.graph_collect must be true, false or null (on where it "
+                             f"captures), got {self.graph_collect!r}")
         return self
 
     def to_dict(self) -> dict[str, Any]:

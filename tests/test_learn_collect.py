@@ -19,7 +19,7 @@ from op_count import top_level_ops
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
-def toy_runner(graph_collect: bool, run_dir, method: str = "np3o") -> OnPolicyRunner:
+def toy_runner(graph_collect: bool | None, run_dir, method: str = "np3o") -> OnPolicyRunner:
     env = PointMassCorridor(ToyConfig(), num_envs=16, device="cpu", seed=3)
     cfg = TrainConfig(seed=3, graph_collect=graph_collect, cat_p_max=TOY_CAT_P_MAX,
                       constraint_method=method, num_steps_per_env=8, num_mini_batches=2,
@@ -177,7 +177,7 @@ def test_static_rollout_launches_a_handful_of_operators_a_step(tmp_path):
 
 
 def test_static_rollout_errors(tmp_path):
-    with pytest.raises(ValueError, match="train.graph_collect must be true or false"):
+    with pytest.raises(ValueError, match="train.graph_collect must be true, false or null"):
         TrainConfig(graph_collect="yes").validate()
     r = toy_runner(True, tmp_path)
     r.learn(1)
@@ -190,6 +190,17 @@ def test_static_rollout_errors(tmp_path):
     r.env.step = renamed
     with pytest.raises(RuntimeError, match="info keys changed"):
         r.learn(1)
+
+
+def test_graph_collect_default_is_on_where_it_captures(tmp_path):
+    """``train.graph_collect`` None (the default): the static rollout on a CUDA device with one
+    rank only, so a CPU run keeps the eager rollout and ``true`` still asks for the static
+    bodies there."""
+    assert TrainConfig().graph_collect is None
+    TrainConfig(graph_collect=None).validate()
+    assert toy_runner(None, tmp_path / "default").static is None
+    assert toy_runner(True, tmp_path / "on").static is not None
+    assert toy_runner(False, tmp_path / "off").static is None
 
 
 def test_static_bodies_read_the_same_memory_and_constants_every_step(tmp_path):

@@ -115,11 +115,16 @@ class OnPolicyRunner:
         self.alg.init_storage(self.num_envs, self.dims["num_actor_obs"],
                               self.dims["num_critic_obs"], self.dims["num_actions"])
         self.stats = RolloutStats(self.num_envs, self.cost_names, self.thresholds, self.device)
-        if c.graph_collect and dist is not None:
+        collect = c.graph_collect
+        if collect is None:            # on where it captures
+            collect = self.device.type == "cuda" and dist is None
+        elif collect and dist is not None:
             warnings.warn("train.graph_collect is not supported with several ranks: the "
                           "rollout runs eagerly")
-        self.static = StaticRollout(self) if c.graph_collect and dist is None else None
-        """The static rollout (``train.graph_collect``), or None: the eager one."""
+            collect = False
+        self.static = StaticRollout(self) if collect else None
+        """The static rollout (``train.graph_collect``; None turns it on for a CUDA device with
+        one rank), or None: the eager one."""
         main = dist is None or dist.is_main
         self.run_dir = Path(run_dir) if run_dir is not None and main else None
         self.extra_config = dict(extra_config or {})
