@@ -84,9 +84,11 @@ def build(args):
     from corridorpush.sim import Sim
 
     sim_cfg, train_cfg, ck_path = train_configs(args)
-    for key in ("graph_update", "graph_collect"):   # the eager baseline, unless --set asks;
-        if not any(kv.startswith(f"train.{key}=") for kv in args.set):   # --graph-update and
-            setattr(train_cfg, key, False)   # --graph-collect time the graphs after it
+    # the eager baseline unless --set asks for a graph; --graph-update and --graph-collect time
+    # the graphs after it
+    for key in ("graph_update", "graph_collect"):
+        if not any(kv.startswith(f"train.{key}=") for kv in args.set):
+            setattr(train_cfg, key, False)
     sim = Sim(sim_cfg, num_envs=args.envs, device=args.device, seed=0, validate_actions=False)
     runner = OnPolicyRunner(sim, train_cfg, None, sim_cfg=sim_cfg, tensorboard=False,
                             verbose=False)
