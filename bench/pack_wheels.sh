@@ -4,7 +4,9 @@
 # unpacked, without the packages' own tests and examples (and MuJoCo's `experimental` viewer), as
 # one xz tarball (about 110 MB) cut into three parts of about 37 MB that each fit one call beside
 # the working tree (about 14 MB since session 28 shipped the ablations), the kernel cache
-# (.warpcache_a, 1.9 MB) or a learner checkpoint (12 MB) within the 64 MiB a call carries.
+# (.warpcache_a, 2-3 MB) or a learner checkpoint (12 MB) within the 64 MiB a call carries. Since
+# session 57 the cache and the learner of the run in progress are in git, so they travel in the
+# tree (about 50 MB with them: parts of 15 MB, eight calls) and no call carries them.
 #
 # Usage, from the project's root, after ../shared/tools/device-wheels:
 #     bash bench/pack_wheels.sh            # -> .devwheels/q1 .. qM, each with stage.sh
@@ -13,7 +15,7 @@
 #                                          # without unpacking (seconds; for a working tree grown
 #                                          # past what a call carries beside one part)
 # Then on the GPU machine, one call per part, one right after another:
-#     carry [".devwheels/q1", ".warpcache_a"], command "bash .devwheels/q1/stage.sh && bash bench/stage_carry.sh"
+#     carry [".devwheels/q1"], command "bash .devwheels/q1/stage.sh && bash bench/stage_carry.sh"
 #     ...
 #     carry [".devwheels/qM"], command "bash .devwheels/qM/stage.sh && bash bench/stage_carry.sh && <work>"
 # The last stage.sh unpacks everything into /tmp/site and writes /tmp/devenv.sh (the same layout
