@@ -318,12 +318,11 @@ class TrainConfig:
         check_int("train.save_interval", self.save_interval, 1, 10**9)
         check_seed(self.seed, "train.")
         _check_bool_fields(self, "train.")
-        if self.graph_update is not None and not isinstance(self.graph_update, bool):
-            raise ValueError(f"train.graph_update must be true, false or null (on where it "
-                             f"captures), got {self.graph_update!r}")
-        if self.graph_collect is not None and not isinstance(self.graph_collect, bool):
-            raise ValueError(f"train.graph_collect must be true, false or null (on where it "
-                             f"captures), got {self.graph_collect!r}")
+        for key in ("graph_update", "graph_collect"):
+            value = getattr(self, key)
+            if value is not None and not isinstance(value, bool):
+                raise ValueError(f"train.{key} must be true, false or null (on where it "
+                                 f"captures), got {value!r}")
         return self
 
     def to_dict(self) -> dict[str, Any]:

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import datetime
 import os
+import warnings
 
 import torch
 import torch.distributed as dist
@@ -210,6 +211,18 @@ def shutdown(ctx: Distributed | None) -> None:
 def is_main(ctx: Distributed | None) -> bool:
     """True for a single process and for rank 0."""
     return ctx is None or ctx.is_main
+
+
+def graph_wanted(option: str, value: bool | None, device: torch.device, ctx) -> bool:
+    """Whether a CUDA-graph option of ``train`` (``graph_update``, ``graph_collect``) is on:
+    ``None`` turns it on where it captures (a CUDA device, one rank); ``True`` with several
+    ranks stays off, with a warning naming ``train.<option>`` (their collectives run eagerly)."""
+    if value is None:
+        return device.type == "cuda" and ctx is None
+    if value and ctx is not None:
+        warnings.warn(f"train.{option} is not supported with several ranks: it runs eagerly")
+        return False
+    return bool(value)
 
 
 def rank_seed(seed: int, rank: int, iteration: int = 0) -> int:

@@ -49,13 +49,13 @@ gated by the global mean (:func:`np3o_violation_loss` with ``dist``).
 from __future__ import annotations
 
 import math
-import warnings
 
 import torch
 from torch import nn
 
 from ..config import TrainConfig
 from .cat import ConstraintsAsTerminations
+from .distributed import graph_wanted
 from .modules import ActorCritic, CostCritic
 from .storage import MiniBatch, RolloutStorage
 
@@ -186,14 +186,7 @@ class PPO:
                                            cfg.entropy_anneal_iterations)
         self._entropy_coef = torch.tensor(self.entropy_coef, dtype=torch.float32,
                                           device=self.device)   # read by a captured update
-        want = cfg.graph_update
-        if want is None:               # on where it captures
-            want = self.device.type == "cuda" and dist is None
-        elif want and dist is not None:
-            warnings.warn("train.graph_update is not supported with several ranks: the update "
-                          "runs eagerly")
-            want = False
-        self.graph_update = bool(want)
+        self.graph_update = graph_wanted("graph_update", cfg.graph_update, self.device, dist)
         """Run the minibatch steps from static buffers, replayed as one CUDA graph each on a
         CUDA device (:meth:`_static_steps`); not with several ranks (their all-reduce runs
         eagerly). ``train.graph_update`` None turns it on for a CUDA device with one rank."""

@@ -44,7 +44,7 @@ from ..env import Observation
 from . import checkpoint as ckpt_io
 from .checkpoint import load_policy  # noqa: F401  (re-exported for evaluation / export)
 from .collect import StaticRollout
-from .distributed import rank_seed, shared_env_state
+from .distributed import graph_wanted, rank_seed, shared_env_state
 from .logger import RolloutStats, TrainLogger
 from .modules import (ActorCritic, CostCritic, EmpiricalNormalization, InferencePolicy,
                       update_normalizers)
@@ -115,13 +115,7 @@ class OnPolicyRunner:
         self.alg.init_storage(self.num_envs, self.dims["num_actor_obs"],
                               self.dims["num_critic_obs"], self.dims["num_actions"])
         self.stats = RolloutStats(self.num_envs, self.cost_names, self.thresholds, self.device)
-        collect = c.graph_collect
-        if collect is None:            # on where it captures
-            collect = self.device.type == "cuda" and dist is None
-        elif collect and dist is not None:
-            warnings.warn("train.graph_collect is not supported with several ranks: the "
-                          "rollout runs eagerly")
-            collect = False
+        collect = graph_wanted("graph_collect", c.graph_collect, self.device, dist)
         self.static = StaticRollout(self) if collect else None
         """The static rollout (``train.graph_collect``; None turns it on for a CUDA device with
         one rank), or None: the eager one."""
