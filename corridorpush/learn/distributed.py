@@ -213,7 +213,8 @@ def is_main(ctx: Distributed | None) -> bool:
     return ctx is None or ctx.is_main
 
 
-def graph_wanted(option: str, value: bool | None, device: torch.device, ctx) -> bool:
+def graph_wanted(option: str, value: bool | None, device: torch.device,
+                 ctx: Distributed | None) -> bool:
     """Whether a CUDA-graph option of ``train`` (``graph_update``, ``graph_collect``) is on:
     ``None`` turns it on where it captures (a CUDA device, one rank); ``True`` with several
     ranks stays off, with a warning naming ``train.<option>`` (their collectives run eagerly)."""
